@@ -1,0 +1,113 @@
+//! The learner role: keeps the replay buffer, runs GCSL updates, publishes policy snapshots.
+
+use anyhow::Result;
+use huge_config::RunConfig;
+use huge_learn::gcsl::{GcslLearner, GcslSettings, ReplayBuffer};
+use huge_learn::net::NetConfig;
+use huge_learn::policy::DiscretePolicy;
+use huge_learn::weights::{flatten_into, save_checkpoint};
+use huge_protocol::{EpisodeKind, Model, Trajectory, WeightSnapshot};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::ops::Range;
+use std::path::Path;
+
+pub struct Learner {
+    buffer: ReplayBuffer,
+    gcsl: GcslLearner,
+    rng: ChaCha8Rng,
+    /// Bumped after every batch of updates; 0 = the initial weights.
+    version: u64,
+    pub trajectories_received: u64,
+}
+
+impl Learner {
+    pub fn new(
+        config: &RunConfig,
+        obs_dim: usize,
+        goal_range: Range<usize>,
+        n_actions: usize,
+        seed: u64,
+    ) -> Result<Self> {
+        let l = &config.learner;
+        let policy = DiscretePolicy::new(
+            obs_dim,
+            goal_range.len(),
+            n_actions,
+            &NetConfig {
+                hidden: l.hidden.clone(),
+                fourier: l.fourier,
+            },
+        );
+        let settings = GcslSettings {
+            learning_rate: l.learning_rate,
+            batch_size: l.batch_size,
+            max_grad_norm: l.max_grad_norm,
+        };
+        Ok(Learner {
+            buffer: ReplayBuffer::new(l.replay_trajectories),
+            gcsl: GcslLearner::new(policy, goal_range, settings)?,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            version: 0,
+            trajectories_received: 0,
+        })
+    }
+
+    /// Training trajectories enter the replay buffer; evaluation ones are not training data.
+    pub fn on_trajectory(&mut self, trajectory: &Trajectory) {
+        self.trajectories_received += 1;
+        if trajectory.kind != EpisodeKind::Eval {
+            self.buffer.push(trajectory.clone());
+        }
+    }
+
+    /// Runs `n` GCSL updates; returns the mean loss (`None` before there is any data).
+    pub fn train(&mut self, n: usize) -> Option<f32> {
+        let mut sum = 0.0;
+        let mut done = 0;
+        for _ in 0..n {
+            if let Some(loss) = self.gcsl.update(&self.buffer, &mut self.rng) {
+                sum += loss;
+                done += 1;
+            }
+        }
+        if done == 0 {
+            return None;
+        }
+        self.version += 1;
+        Some(sum / done as f32)
+    }
+
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    pub fn updates(&self) -> u64 {
+        self.gcsl.updates
+    }
+
+    pub fn buffer(&self) -> &ReplayBuffer {
+        &self.buffer
+    }
+
+    /// The current policy weights, written into `snapshot` (its allocation is reused).
+    pub fn snapshot_into(&self, snapshot: &mut WeightSnapshot) {
+        snapshot.model = Model::Policy;
+        snapshot.version = self.version;
+        flatten_into(&self.gcsl.policy.vs, &mut snapshot.weights);
+    }
+
+    pub fn snapshot(&self) -> WeightSnapshot {
+        let mut s = WeightSnapshot {
+            model: Model::Policy,
+            version: 0,
+            weights: Vec::new(),
+        };
+        self.snapshot_into(&mut s);
+        s
+    }
+
+    pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
+        save_checkpoint(&self.gcsl.policy.vs, path)
+    }
+}

@@ -1,0 +1,175 @@
+//! `huge`: the command line. Thin by design: parsing and output here, the work in the crates.
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use huge_config::RunConfig;
+use huge_report::MetricsRow;
+use huge_supervisor::lockstep::Progress;
+use huge_supervisor::run_dir::default_run_name;
+use huge_supervisor::{run_lockstep, RunDir};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(
+    name = "huge",
+    version,
+    about = "HUGE: goal-reaching robots trained from cheap human comparisons"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train: HUGE (or a baseline) on the benchmark a config names.
+    Run {
+        /// A config file, e.g. configs/four_rooms.toml.
+        config: PathBuf,
+        /// Run all roles in one process, in the paper's order (deterministic for a seed).
+        #[arg(long)]
+        lockstep: bool,
+        /// Seed of the run (default: the config's `seed`).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Override a config key, e.g. --set run.algorithm=gcsl --set learner.hidden=[256,256].
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Where to write the run (default: runs/<env>-<algorithm>-s<seed>-<time>).
+        #[arg(long)]
+        run_dir: Option<PathBuf>,
+    },
+    /// Check a config without running anything.
+    Check {
+        config: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
+}
+
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("error: {e:#}");
+        std::process::exit(2);
+    }
+}
+
+fn real_main() -> Result<()> {
+    match Cli::parse().command {
+        Command::Check { config, overrides } => {
+            let c = RunConfig::load(&config, &overrides)?;
+            println!(
+                "{}: ok ({} on {}, {} timesteps)",
+                config.display(),
+                format!("{:?}", c.run.algorithm).to_lowercase(),
+                c.env.name(),
+                c.run.timesteps
+            );
+            Ok(())
+        }
+        Command::Run {
+            config,
+            lockstep,
+            seed,
+            overrides,
+            run_dir,
+        } => {
+            let config_path = config;
+            let config = RunConfig::load(&config_path, &overrides)?;
+            if !lockstep {
+                anyhow::bail!("the multi-process pipeline is not part of this build yet; add --lockstep to run all roles in one process");
+            }
+            let seed = seed.unwrap_or(config.seed);
+            let algorithm = format!("{:?}", config.run.algorithm).to_lowercase();
+            let path = run_dir.unwrap_or_else(|| {
+                PathBuf::from("runs").join(default_run_name(config.env.name(), &algorithm, seed))
+            });
+            let run_dir = RunDir::create(&path)?;
+            init_logging(&run_dir)?;
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || {
+                if flag.swap(true, Ordering::Relaxed) {
+                    std::process::exit(130); // a second Ctrl-C: stop now
+                }
+                eprintln!("\nstopping: finishing the episode, writing checkpoints and the summary (Ctrl-C again to abort)");
+            })
+            .context("installing the Ctrl-C handler")?;
+            eprintln!("run directory: {}", run_dir.path.display());
+            let mut progress = Bar::new(config.run.timesteps);
+            let outcome = run_lockstep(&config, seed, &run_dir, &stop, &mut progress)?;
+            progress.bar.finish_and_clear();
+            println!("{}", outcome.summary.render_text());
+            println!("curve: {}", run_dir.curve_path().display());
+            if outcome.interrupted {
+                println!(
+                    "(interrupted before the budget; everything up to the last episode is saved)"
+                );
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Logs go to the run directory; the terminal gets the progress bar.
+fn init_logging(run_dir: &RunDir) -> Result<()> {
+    let file =
+        std::fs::File::create(run_dir.log_path("lockstep")).context("creating the log file")?;
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_env("HUGE_LOG").unwrap_or_else(|_| "info".into());
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(false)
+        .with_writer(std::sync::Mutex::new(file))
+        .init();
+    Ok(())
+}
+
+/// Progress: a bar on a terminal, one line per evaluation otherwise (CI logs, pipes).
+struct Bar {
+    bar: ProgressBar,
+    terminal: bool,
+}
+
+impl Bar {
+    fn new(budget: u64) -> Self {
+        let terminal = std::io::stderr().is_terminal();
+        let bar = if terminal {
+            ProgressBar::new(budget)
+        } else {
+            ProgressBar::hidden()
+        };
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {human_pos}/{human_len} steps {msg}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        Bar { bar, terminal }
+    }
+}
+
+impl Progress for Bar {
+    fn on_eval(&mut self, row: &MetricsRow, budget: u64) {
+        let msg = format!(
+            "| episode {} | labels {} | eval success {:.2} | distance {:.3}",
+            row.episodes, row.labels, row.eval_success, row.eval_distance
+        );
+        if self.terminal {
+            self.bar.set_message(msg);
+        } else {
+            eprintln!(
+                "{:>8.1}s {}/{} steps {msg}",
+                row.wall_s, row.timesteps, budget
+            );
+        }
+    }
+    fn on_episode(&mut self, timesteps: u64, _episodes: u64) {
+        self.bar.set_position(timesteps);
+    }
+}

@@ -1,0 +1,318 @@
+//! The rollout role: HUGE's go-then-explore episodes, and evaluation episodes.
+//!
+//! A training episode (paper, Algorithm 1):
+//! 1. every `goal_every` episodes choose a commanded goal: sample up to `goal_candidates`
+//!    states from the tails of the most recent trajectories, score them with the goal selector
+//!    f(s, g_final) and draw one from softmax(f / temperature);
+//! 2. act with the policy toward it for `frontier - explore_length` steps (the frontier grows
+//!    with the episode count);
+//! 3. explore at random for `explore_length` steps.
+//!
+//! When the agent stops moving during step 2 (it reached the goal, or pushes into a wall) the
+//! stopped steps are redundant: they are dropped and exploration starts at once (paper E.4).
+//!
+//! The worker holds inference copies of the policy and the selector; it never trains them, it
+//! loads the weight snapshots the learner and the selector trainer publish.
+
+use anyhow::Result;
+use huge_config::{Algorithm, RunConfig};
+use huge_envs::{Action, ActionSpace, Env, EnvSpec};
+use huge_learn::net::NetConfig;
+use huge_learn::policy::{argmax, sample_softmax_t, DiscretePolicy};
+use huge_learn::selector::GoalSelector;
+use huge_learn::weights::load_flat;
+use huge_protocol::{EpisodeKind, Model, Trajectory, WeightSnapshot};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
+
+/// The rollout part of the config, resolved.
+#[derive(Clone, Debug)]
+pub struct RolloutSettings {
+    pub algorithm: Algorithm,
+    pub rollout: huge_config::RolloutConfig,
+}
+
+impl RolloutSettings {
+    pub fn from_config(config: &RunConfig) -> Self {
+        RolloutSettings {
+            algorithm: config.run.algorithm,
+            rollout: config.rollout.clone(),
+        }
+    }
+
+    /// Length of a training episode: `min(start + growth * floor(episode / every), horizon)`.
+    pub fn frontier(&self, episode: u64) -> usize {
+        let r = &self.rollout;
+        let grown = r.frontier_start + r.frontier_growth * (episode as usize / r.frontier_every);
+        grown.min(r.horizon)
+    }
+}
+
+pub struct RolloutWorker {
+    pub id: u32,
+    env: Box<dyn Env>,
+    spec: EnvSpec,
+    settings: RolloutSettings,
+    policy: DiscretePolicy,
+    policy_version: u64,
+    /// Present for HUGE only; the oracle baseline scores with the true distance instead.
+    selector: Option<GoalSelector>,
+    selector_version: u64,
+    /// The tails of recent training trajectories: where frontier goals come from.
+    recent: VecDeque<Trajectory>,
+    commanded_goal: Vec<f32>,
+    /// Training episodes run so far (drives the frontier and the goal schedule).
+    pub episodes: u64,
+    rng: ChaCha8Rng,
+    obs: Vec<f32>,
+    candidates: Vec<f32>,
+    scores: Vec<f32>,
+}
+
+impl RolloutWorker {
+    pub fn new(id: u32, config: &RunConfig, seed: u64) -> Self {
+        let env = config.env.build();
+        let spec = env.spec().clone();
+        let n_actions = match spec.action_space {
+            ActionSpace::Discrete { n } => n,
+            ActionSpace::Continuous { .. } => {
+                unimplemented!("continuous-action policies come with the manipulation benchmarks")
+            }
+        };
+        let l = &config.learner;
+        let policy = DiscretePolicy::new(
+            spec.obs_dim,
+            spec.goal_dim(),
+            n_actions,
+            &NetConfig {
+                hidden: l.hidden.clone(),
+                fourier: l.fourier,
+            },
+        );
+        let settings = RolloutSettings::from_config(config);
+        let selector = (settings.algorithm == Algorithm::Huge).then(|| {
+            let s = &config.selector;
+            GoalSelector::new(
+                spec.obs_dim,
+                spec.goal_dim(),
+                &NetConfig {
+                    hidden: s.hidden.clone(),
+                    fourier: s.fourier,
+                },
+            )
+        });
+        let commanded_goal = env.final_goal().to_vec();
+        RolloutWorker {
+            id,
+            obs: vec![0.0; spec.obs_dim],
+            env,
+            spec,
+            settings,
+            policy,
+            policy_version: 0,
+            selector,
+            selector_version: 0,
+            recent: VecDeque::new(),
+            commanded_goal,
+            episodes: 0,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            candidates: Vec::new(),
+            scores: Vec::new(),
+        }
+    }
+
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    pub fn env(&self) -> &dyn Env {
+        self.env.as_ref()
+    }
+
+    pub fn commanded_goal(&self) -> &[f32] {
+        &self.commanded_goal
+    }
+
+    pub fn versions(&self) -> (u64, u64) {
+        (self.policy_version, self.selector_version)
+    }
+
+    /// Loads newer weights; older or equal versions are ignored (snapshots may arrive late).
+    pub fn on_snapshot(&mut self, snapshot: &WeightSnapshot) -> Result<()> {
+        match snapshot.model {
+            Model::Policy if snapshot.version > self.policy_version || self.policy_version == 0 => {
+                load_flat(&mut self.policy.vs, &snapshot.weights)?;
+                self.policy_version = snapshot.version;
+            }
+            Model::Selector
+                if snapshot.version > self.selector_version || self.selector_version == 0 =>
+            {
+                if let Some(selector) = &mut self.selector {
+                    load_flat(&mut selector.vs, &snapshot.weights)?;
+                    self.selector_version = snapshot.version;
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// One training episode, following the schedule of the run's `episodes` so far.
+    pub fn explore_episode(&mut self) -> Trajectory {
+        let r = self.settings.rollout.clone();
+        let episode = self.episodes;
+        let frontier = self.settings.frontier(episode);
+        let random_only = episode < r.random_episodes as u64;
+        if !random_only
+            && (episode % r.goal_every as u64 == 0 || episode == r.random_episodes as u64)
+        {
+            self.choose_goal();
+        }
+        let policy_steps = if random_only {
+            0
+        } else {
+            frontier.saturating_sub(r.explore_length)
+        };
+        let kind = if random_only {
+            EpisodeKind::Random
+        } else {
+            EpisodeKind::Explore
+        };
+        let mut trajectory = self.start_trajectory(kind, frontier);
+
+        // Go: the policy acts toward the commanded goal.
+        let goal = self.commanded_goal.clone();
+        for _ in 0..policy_steps {
+            let greedy = self.rng.gen_bool(r.greedy_prob);
+            let action = self.policy.act(&self.obs, &goal, greedy, &mut self.rng);
+            self.step(action, &mut trajectory);
+            if r.remove_redundant_steps && self.has_stopped(&trajectory) {
+                trajectory.truncate_steps(r.stop_window);
+                break;
+            }
+        }
+        // Explore: random actions, each repeating the previous one with some probability.
+        let n = self.n_actions();
+        let mut previous: Option<usize> = None;
+        let explore_steps = if random_only {
+            frontier
+        } else {
+            r.explore_length
+        };
+        for _ in 0..explore_steps {
+            let action = match previous {
+                Some(a) if self.rng.gen_bool(r.repeat_action_prob) => a,
+                _ => self.rng.gen_range(0..n),
+            };
+            previous = Some(action);
+            self.step(action, &mut trajectory);
+        }
+        self.episodes += 1;
+        self.remember(&trajectory);
+        trajectory
+    }
+
+    /// A greedy episode of `horizon` steps toward the task's goal, without exploration.
+    pub fn eval_episode(&mut self) -> Trajectory {
+        let horizon = self.settings.rollout.horizon;
+        let goal = self.env.final_goal().to_vec();
+        let mut trajectory = self.start_trajectory(EpisodeKind::Eval, horizon);
+        trajectory.commanded_goal.copy_from_slice(&goal);
+        for _ in 0..horizon {
+            let action = self.policy.act(&self.obs, &goal, true, &mut self.rng);
+            self.step(action, &mut trajectory);
+        }
+        trajectory
+    }
+
+    fn n_actions(&self) -> usize {
+        self.policy.n_actions
+    }
+
+    fn start_trajectory(&mut self, kind: EpisodeKind, capacity: usize) -> Trajectory {
+        let mut t = Trajectory::with_capacity(self.spec.obs_dim, 1, self.spec.goal_dim(), capacity);
+        t.worker = self.id;
+        t.episode = self.episodes;
+        t.kind = kind;
+        t.policy_version = self.policy_version;
+        t.selector_version = self.selector_version;
+        t.commanded_goal.copy_from_slice(&self.commanded_goal);
+        self.env.reset(&mut self.rng, &mut self.obs);
+        t.states.extend_from_slice(&self.obs);
+        t
+    }
+
+    fn step(&mut self, action: usize, trajectory: &mut Trajectory) {
+        self.env.step(Action::Discrete(action), &mut self.obs);
+        trajectory.actions.push(action as f32);
+        trajectory.states.extend_from_slice(&self.obs);
+    }
+
+    /// The agent has stopped when the last `stop_window` states all lie within `stop_radius`
+    /// of the current one (distances in goal space).
+    fn has_stopped(&self, trajectory: &Trajectory) -> bool {
+        let (window, radius) = (
+            self.settings.rollout.stop_window,
+            self.settings.rollout.stop_radius,
+        );
+        let len = trajectory.len();
+        if len < window {
+            return false;
+        }
+        let goal_of = |t: usize| self.spec.goal_of(trajectory.state(t));
+        let now = goal_of(len);
+        (len - window..len).all(|t| squared_distance(goal_of(t), now) < radius * radius)
+    }
+
+    fn remember(&mut self, trajectory: &Trajectory) {
+        let keep = self.settings.rollout.candidate_last_trajectories;
+        if self.recent.len() >= keep {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(trajectory.clone());
+    }
+
+    /// Picks the commanded goal for the next episodes.
+    fn choose_goal(&mut self) {
+        let r = &self.settings.rollout;
+        let final_goal = self.env.final_goal().to_vec();
+        let command_final = self.settings.algorithm == Algorithm::Gcsl
+            || self.recent.is_empty()
+            || self.rng.gen_bool(r.final_goal_prob);
+        if command_final {
+            self.commanded_goal = final_goal;
+            return;
+        }
+        // Candidates: uniform over the recent trajectories, then over the last states of each.
+        self.candidates.clear();
+        let obs_dim = self.spec.obs_dim;
+        for _ in 0..r.goal_candidates {
+            let t = &self.recent[self.rng.gen_range(0..self.recent.len())];
+            let states = t.len() + 1;
+            let first = states.saturating_sub(r.candidate_last_steps);
+            let i = self.rng.gen_range(first..states);
+            self.candidates.extend_from_slice(t.state(i));
+        }
+        let chosen = match (&mut self.selector, self.settings.algorithm) {
+            (Some(selector), Algorithm::Huge) => {
+                selector.score_into(&self.candidates, &final_goal, &mut self.scores);
+                sample_softmax_t(&self.scores, r.temperature, &mut self.rng)
+            }
+            _ => {
+                // Oracle: the candidate truly closest to the goal.
+                self.scores.clear();
+                for c in self.candidates.chunks(obs_dim) {
+                    self.scores.push(-self.env.oracle_distance(c, &final_goal));
+                }
+                argmax(&self.scores)
+            }
+        };
+        let state = &self.candidates[chosen * obs_dim..(chosen + 1) * obs_dim];
+        self.commanded_goal = self.spec.goal_of(state).to_vec();
+    }
+}
+
+fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}

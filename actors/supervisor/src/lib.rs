@@ -1,0 +1,20 @@
+//! Drives HUGE's roles and owns the run directory.
+//!
+//! [`lockstep`] runs the four roles in one process in the paper's order: deterministic for
+//! a seed, used by the tests and to reproduce the paper's sample counts.
+//!
+//! A run directory holds:
+//! ```text
+//! config.toml      the resolved config (seed included): rerun with `huge run config.toml`
+//! metrics.csv      one row per evaluation, flushed as written
+//! summary.json     headline numbers, replaced atomically
+//! curve.png        eval success and final distance against timesteps
+//! checkpoints/     policy.safetensors, selector.safetensors
+//! logs/            one log file per process
+//! ```
+
+pub mod lockstep;
+pub mod run_dir;
+
+pub use lockstep::{run_lockstep, LockstepOutcome};
+pub use run_dir::RunDir;

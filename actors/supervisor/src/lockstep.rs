@@ -1,0 +1,239 @@
+//! The lockstep driver: HUGE's roles in one process, in the paper's order.
+//!
+//! ```text
+//! for each episode:
+//!     trajectory = rollout.explore_episode()            (go to a frontier goal, then explore)
+//!     learner and selector trainer receive the trajectory
+//!     after the random episodes: learner.train(updates_per_episode), rollout loads the policy
+//!     every labels.every_episodes: selector asks queries, labeller answers, selector trains,
+//!                                  rollout loads the selector
+//!     every eval.every_episodes: greedy episodes toward the task's goal -> metrics.csv
+//! ```
+//! The roles exchange the same messages they exchange between processes, so the algorithm
+//! code is one and the same in both drivers. For a given seed the run is deterministic.
+
+use crate::run_dir::RunDir;
+use anyhow::{Context, Result};
+use huge_config::{Algorithm, RunConfig};
+use huge_envs::ActionSpace;
+use huge_labeller::{SyntheticLabeller, SyntheticSettings};
+use huge_learner::Learner;
+use huge_report::{plot_learning_curve, MetricsRow, MetricsWriter, Summary};
+use huge_rollout::RolloutWorker;
+use huge_selector::SelectorActor;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// What a finished (or interrupted) lockstep run reports.
+#[derive(Debug)]
+pub struct LockstepOutcome {
+    pub summary: Summary,
+    pub rows: Vec<MetricsRow>,
+    /// True when Ctrl-C (or the caller's stop flag) ended the run before its budget.
+    pub interrupted: bool,
+}
+
+/// Called after every evaluation (the CLI draws its progress bar from it).
+pub trait Progress {
+    fn on_eval(&mut self, row: &MetricsRow, budget: u64);
+    fn on_episode(&mut self, _timesteps: u64, _episodes: u64) {}
+}
+
+/// No progress output (tests).
+pub struct Silent;
+impl Progress for Silent {
+    fn on_eval(&mut self, _: &MetricsRow, _: u64) {}
+}
+
+/// Seeds of the roles, derived from the run's seed so that they never share a stream.
+fn role_seed(seed: u64, role: u64) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(role)
+}
+
+pub fn run_lockstep(
+    config: &RunConfig,
+    seed: u64,
+    run_dir: &RunDir,
+    stop: &AtomicBool,
+    progress: &mut dyn Progress,
+) -> Result<LockstepOutcome> {
+    let started = Instant::now();
+    let mut config = config.clone();
+    config.seed = seed;
+    std::fs::write(run_dir.config_path(), config.to_toml())
+        .with_context(|| format!("writing {}", run_dir.config_path().display()))?;
+    let torch_seeded = huge_learn::init_torch(seed, config.runtime.torch_threads);
+
+    // The roles. Networks are created in a fixed order so the seed fixes every weight.
+    let env = config.env.build();
+    let spec = env.spec().clone();
+    let n_actions = match spec.action_space {
+        ActionSpace::Discrete { n } => n,
+        ActionSpace::Continuous { .. } => {
+            anyhow::bail!("{}: continuous actions are not supported yet", spec.name)
+        }
+    };
+    let final_goal = env.final_goal().to_vec();
+    let mut learner = Learner::new(
+        &config,
+        spec.obs_dim,
+        spec.goal_range.clone(),
+        n_actions,
+        role_seed(seed, 1),
+    )?;
+    let mut selector = SelectorActor::new(&config, spec.obs_dim, final_goal, role_seed(seed, 2))?;
+    let mut rollout = RolloutWorker::new(0, &config, role_seed(seed, 3));
+    let label_settings = SyntheticSettings {
+        noise_std: config.labels.noise_std,
+        min_difference: config.labels.min_difference,
+    };
+    let mut labeller =
+        SyntheticLabeller::new(config.env.build(), label_settings, role_seed(seed, 4));
+    let mut policy_snapshot = learner.snapshot();
+    rollout.on_snapshot(&policy_snapshot)?;
+    rollout.on_snapshot(&selector.snapshot())?;
+    drop(torch_seeded);
+
+    let mut metrics = MetricsWriter::create(&run_dir.path)?;
+    let mut rows = Vec::new();
+    let (budget, r, uses_selector) = (
+        config.run.timesteps,
+        config.rollout.clone(),
+        config.run.algorithm == Algorithm::Huge,
+    );
+    let (mut timesteps, mut episodes) = (0u64, 0u64);
+    let mut evaluate = |rollout: &mut RolloutWorker,
+                        progress: &mut dyn Progress,
+                        timesteps: u64,
+                        episodes: u64,
+                        labels: u64|
+     -> Result<MetricsRow> {
+        let (mut success, mut distance) = (0.0f32, 0.0f32);
+        for _ in 0..config.eval.episodes {
+            let t = rollout.eval_episode();
+            success += rollout.env().success(t.final_state(), &t.commanded_goal);
+            distance += rollout
+                .env()
+                .oracle_distance(t.final_state(), &t.commanded_goal);
+        }
+        let n = config.eval.episodes as f32;
+        let row = MetricsRow {
+            timesteps,
+            episodes,
+            labels,
+            eval_success: success / n,
+            eval_distance: distance / n,
+            wall_s: started.elapsed().as_secs_f64(),
+        };
+        metrics.append(&row)?;
+        rows.push(row);
+        progress.on_eval(&row, budget);
+        tracing::info!(
+            timesteps,
+            episodes,
+            labels,
+            success = row.eval_success,
+            distance = row.eval_distance,
+            "eval"
+        );
+        Ok(row)
+    };
+    evaluate(&mut rollout, progress, 0, 0, 0)?;
+
+    let mut interrupted = false;
+    let mut last_eval_episode = 0;
+    while timesteps < budget {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        // 1. An episode: go to the commanded goal, then explore.
+        let episode = episodes;
+        let trajectory = rollout.explore_episode();
+        timesteps += trajectory.len() as u64;
+        episodes += 1;
+        learner.on_trajectory(&trajectory);
+        selector.on_trajectory(&trajectory);
+
+        // 2. GCSL updates on relabelled replay; the rollout acts with the new policy.
+        if episode >= r.random_episodes as u64 {
+            learner.train(config.learner.updates_per_episode);
+            learner.snapshot_into(&mut policy_snapshot);
+            rollout.on_snapshot(&policy_snapshot)?;
+        }
+
+        // 3. A label round: queries, answers, Bradley-Terry training, new selector weights.
+        if uses_selector
+            && episode > r.random_episodes as u64
+            && episode % config.labels.every_episodes as u64 == 0
+        {
+            for query in selector.make_queries(config.labels.per_round) {
+                let label = labeller.answer(&query);
+                selector.on_label(&label);
+            }
+            let stats = selector.train_round();
+            tracing::debug!(episode, loss = stats.loss, accuracy = ?stats.validation_accuracy, "selector round");
+            rollout.on_snapshot(&selector.snapshot())?;
+        }
+
+        // 4. Evaluation and checkpoints.
+        progress.on_episode(timesteps, episodes);
+        if episodes % config.eval.every_episodes as u64 == 0 {
+            last_eval_episode = episodes;
+            let row = evaluate(
+                &mut rollout,
+                progress,
+                timesteps,
+                episodes,
+                selector.counts.answered(),
+            )?;
+            if config.run.stop_on_success && row.eval_success >= config.run.success_threshold {
+                break;
+            }
+        }
+        if episodes % config.runtime.checkpoint_every_episodes as u64 == 0 {
+            save_checkpoints(run_dir, &learner, &selector, uses_selector)?;
+        }
+    }
+    if last_eval_episode != episodes {
+        evaluate(
+            &mut rollout,
+            progress,
+            timesteps,
+            episodes,
+            selector.counts.answered(),
+        )?;
+    }
+    save_checkpoints(run_dir, &learner, &selector, uses_selector)?;
+
+    let algorithm = format!("{:?}", config.run.algorithm).to_lowercase();
+    let summary = Summary::from_rows(
+        &run_dir.name,
+        spec.name,
+        &algorithm,
+        seed,
+        &rows,
+        config.run.success_threshold,
+    );
+    summary.write(&run_dir.path)?;
+    let title = format!("{} on {} (seed {seed})", algorithm, spec.name);
+    plot_learning_curve(&rows, &title, &run_dir.curve_path())?;
+    Ok(LockstepOutcome {
+        summary,
+        rows,
+        interrupted,
+    })
+}
+
+fn save_checkpoints(
+    run_dir: &RunDir,
+    learner: &Learner,
+    selector: &SelectorActor,
+    uses_selector: bool,
+) -> Result<()> {
+    learner.save_checkpoint(&run_dir.checkpoint("policy"))?;
+    if uses_selector {
+        selector.save_checkpoint(&run_dir.checkpoint("selector"))?;
+    }
+    Ok(())
+}

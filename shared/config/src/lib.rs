@@ -1,0 +1,379 @@
+//! The run configuration: one TOML file per benchmark (configs/), every key checked before
+//! anything starts.
+//!
+//! Errors name the file, the key and what was expected, and a bad file changes nothing.
+//! `--set key=value` overrides go through the same checks as the file.
+
+use huge_envs::four_rooms::FourRoomsParams;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {file}: {source}")]
+    Read {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{file}: not valid TOML: {message}")]
+    Syntax { file: PathBuf, message: String },
+    #[error("{file}: key `{key}`: {message}")]
+    Key {
+        file: PathBuf,
+        key: String,
+        message: String,
+    },
+    #[error("override `{text}`: {message}")]
+    Override { text: String, message: String },
+}
+
+/// Everything a run needs to know. Sections follow the roles that read them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Seed of the run when `--seed` is not given.
+    #[serde(default)]
+    pub seed: u64,
+    pub env: EnvConfig,
+    pub run: RunSection,
+    pub rollout: RolloutConfig,
+    pub learner: LearnerConfig,
+    pub selector: SelectorConfig,
+    pub labels: LabelConfig,
+    pub eval: EvalConfig,
+    #[serde(default)]
+    pub runtime: RuntimeConfig,
+}
+
+/// Which benchmark, and its parameters (the paper's when left out).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "name", rename_all = "snake_case")]
+pub enum EnvConfig {
+    FourRooms(FourRoomsParams),
+}
+
+impl EnvConfig {
+    pub fn name(&self) -> &'static str {
+        match self {
+            EnvConfig::FourRooms(_) => "four_rooms",
+        }
+    }
+
+    pub fn build(&self) -> Box<dyn huge_envs::Env> {
+        match self {
+            EnvConfig::FourRooms(p) => Box::new(
+                huge_envs::four_rooms::FourRooms::new(p.clone()).expect("validated params"),
+            ),
+        }
+    }
+}
+
+/// How goals are commanded; the paper's method and its baselines differ only here.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Algorithm {
+    /// Goal selector learned from comparisons picks frontier goals (the paper's method).
+    Huge,
+    /// No goal selector: always command the task's goal (plain GCSL with HUGE's exploration).
+    Gcsl,
+    /// The true oracle distance picks frontier goals (the upper bound).
+    Oracle,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    pub algorithm: Algorithm,
+    /// Budget in environment steps of training episodes (evaluation steps are not counted).
+    pub timesteps: u64,
+    /// Eval success ratio at which the run counts as solved (for "time to success").
+    pub success_threshold: f32,
+    /// End the run at the first evaluation that reaches `success_threshold`.
+    #[serde(default)]
+    pub stop_on_success: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RolloutConfig {
+    pub horizon: usize,
+    pub frontier_start: usize,
+    pub frontier_growth: usize,
+    pub frontier_every: usize,
+    pub explore_length: usize,
+    pub repeat_action_prob: f64,
+    pub remove_redundant_steps: bool,
+    pub stop_window: usize,
+    pub stop_radius: f32,
+    pub random_episodes: usize,
+    pub goal_every: usize,
+    pub goal_candidates: usize,
+    pub candidate_last_steps: usize,
+    pub candidate_last_trajectories: usize,
+    pub greedy_prob: f64,
+    pub final_goal_prob: f64,
+    pub temperature: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnerConfig {
+    pub hidden: Vec<i64>,
+    pub fourier: bool,
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    pub updates_per_episode: usize,
+    pub max_grad_norm: f64,
+    pub replay_trajectories: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelectorConfig {
+    pub hidden: Vec<i64>,
+    pub fourier: bool,
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    pub steps_per_round: usize,
+    pub max_grad_norm: f64,
+    pub comparisons: usize,
+    pub validation_fraction: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LabelConfig {
+    pub every_episodes: usize,
+    pub per_round: usize,
+    pub from_last_trajectories: usize,
+    pub from_last_steps: usize,
+    pub noise_std: f32,
+    pub min_difference: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalConfig {
+    pub every_episodes: usize,
+    pub episodes: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RuntimeConfig {
+    /// libtorch intra-op threads per process.
+    pub torch_threads: i32,
+    /// Write policy and selector checkpoints every this many episodes (and at the end).
+    pub checkpoint_every_episodes: usize,
+}
+
+impl Default for RuntimeConfig {
+    fn default() -> Self {
+        RuntimeConfig {
+            torch_threads: 1,
+            checkpoint_every_episodes: 1000,
+        }
+    }
+}
+
+impl RunConfig {
+    /// Reads, overrides and validates a config file.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<RunConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path, overrides)
+    }
+
+    /// As [`RunConfig::load`] for text already in memory; `file` is only used in messages.
+    pub fn parse(text: &str, file: &Path, overrides: &[String]) -> Result<RunConfig, ConfigError> {
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Syntax {
+            file: file.to_owned(),
+            message: e.to_string(),
+        })?;
+        for text in overrides {
+            apply_override(&mut table, text)?;
+        }
+        let config: RunConfig = serde_path_to_error::deserialize(toml::Value::Table(table))
+            .map_err(|e| {
+                let key = e.path().to_string();
+                ConfigError::Key {
+                    file: file.to_owned(),
+                    key: if key == "." {
+                        "(top level)".into()
+                    } else {
+                        key
+                    },
+                    message: e.into_inner().to_string(),
+                }
+            })?;
+        config
+            .validate()
+            .map_err(|(key, message)| ConfigError::Key {
+                file: file.to_owned(),
+                key,
+                message,
+            })?;
+        Ok(config)
+    }
+
+    /// Range checks the types cannot express. Returns the offending key and what was expected.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        fn at_least<T: PartialOrd + std::fmt::Display>(
+            key: &str,
+            value: T,
+            min: T,
+        ) -> Result<(), (String, String)> {
+            if value >= min {
+                Ok(())
+            } else {
+                Err((
+                    key.into(),
+                    format!("expected a value >= {min}, got {value}"),
+                ))
+            }
+        }
+        fn probability(key: &str, value: f64) -> Result<(), (String, String)> {
+            if (0.0..=1.0).contains(&value) {
+                Ok(())
+            } else {
+                Err((
+                    key.into(),
+                    format!("expected a probability in [0, 1], got {value}"),
+                ))
+            }
+        }
+        fn positive(key: &str, value: f64) -> Result<(), (String, String)> {
+            if value > 0.0 && value.is_finite() {
+                Ok(())
+            } else {
+                Err((
+                    key.into(),
+                    format!("expected a finite value > 0, got {value}"),
+                ))
+            }
+        }
+        fn widths(key: &str, hidden: &[i64]) -> Result<(), (String, String)> {
+            if hidden.iter().all(|w| *w >= 1) {
+                Ok(())
+            } else {
+                Err((
+                    key.into(),
+                    format!("expected layer widths >= 1, got {hidden:?}"),
+                ))
+            }
+        }
+        match &self.env {
+            EnvConfig::FourRooms(p) => p.validate().map_err(|e| match e.split_once(": ") {
+                Some((field, message)) => (format!("env.{field}"), message.to_owned()),
+                None => ("env".to_owned(), e),
+            })?,
+        }
+        at_least("run.timesteps", self.run.timesteps, 1)?;
+        probability("run.success_threshold", self.run.success_threshold as f64)?;
+        let r = &self.rollout;
+        at_least("rollout.horizon", r.horizon, 1)?;
+        at_least("rollout.frontier_start", r.frontier_start, 1)?;
+        at_least("rollout.frontier_every", r.frontier_every, 1)?;
+        if r.explore_length > r.horizon {
+            return Err((
+                "rollout.explore_length".into(),
+                format!(
+                    "expected at most rollout.horizon ({}), got {}",
+                    r.horizon, r.explore_length
+                ),
+            ));
+        }
+        probability("rollout.repeat_action_prob", r.repeat_action_prob)?;
+        at_least("rollout.stop_window", r.stop_window, 1)?;
+        at_least("rollout.stop_radius", r.stop_radius, 0.0)?;
+        at_least("rollout.goal_every", r.goal_every, 1)?;
+        at_least("rollout.goal_candidates", r.goal_candidates, 1)?;
+        at_least("rollout.candidate_last_steps", r.candidate_last_steps, 1)?;
+        at_least(
+            "rollout.candidate_last_trajectories",
+            r.candidate_last_trajectories,
+            1,
+        )?;
+        probability("rollout.greedy_prob", r.greedy_prob)?;
+        probability("rollout.final_goal_prob", r.final_goal_prob)?;
+        positive("rollout.temperature", r.temperature as f64)?;
+        let l = &self.learner;
+        widths("learner.hidden", &l.hidden)?;
+        positive("learner.learning_rate", l.learning_rate)?;
+        at_least("learner.batch_size", l.batch_size, 1)?;
+        positive("learner.max_grad_norm", l.max_grad_norm)?;
+        at_least("learner.replay_trajectories", l.replay_trajectories, 1)?;
+        let s = &self.selector;
+        widths("selector.hidden", &s.hidden)?;
+        positive("selector.learning_rate", s.learning_rate)?;
+        at_least("selector.batch_size", s.batch_size, 1)?;
+        positive("selector.max_grad_norm", s.max_grad_norm)?;
+        at_least("selector.comparisons", s.comparisons, 1)?;
+        probability("selector.validation_fraction", s.validation_fraction)?;
+        let b = &self.labels;
+        at_least("labels.every_episodes", b.every_episodes, 1)?;
+        at_least("labels.from_last_trajectories", b.from_last_trajectories, 1)?;
+        at_least("labels.from_last_steps", b.from_last_steps, 1)?;
+        at_least("labels.noise_std", b.noise_std, 0.0)?;
+        at_least("labels.min_difference", b.min_difference, 0.0)?;
+        at_least("eval.every_episodes", self.eval.every_episodes, 1)?;
+        at_least("eval.episodes", self.eval.episodes, 1)?;
+        at_least("runtime.torch_threads", self.runtime.torch_threads, 1)?;
+        at_least(
+            "runtime.checkpoint_every_episodes",
+            self.runtime.checkpoint_every_episodes,
+            1,
+        )?;
+        Ok(())
+    }
+
+    /// The resolved config as TOML (written into the run directory).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a validated config always serialises")
+    }
+}
+
+/// Applies `a.b.c=value`; the value is parsed as TOML (`3`, `1e-3`, `true`, `"gcsl"`, `[64, 64]`),
+/// and a bare word that is not TOML is taken as a string (`run.algorithm=gcsl`).
+fn apply_override(table: &mut toml::Table, text: &str) -> Result<(), ConfigError> {
+    let err = |message: &str| ConfigError::Override {
+        text: text.to_owned(),
+        message: message.to_owned(),
+    };
+    let (key, raw) = text
+        .split_once('=')
+        .ok_or_else(|| err("expected KEY=VALUE, e.g. run.timesteps=20000"))?;
+    let (key, raw) = (key.trim(), raw.trim());
+    let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+        Ok(mut t) => t.remove("v").expect("just parsed"),
+        Err(_)
+            if !raw.is_empty()
+                && raw
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') =>
+        {
+            toml::Value::String(raw.to_owned())
+        }
+        Err(_) => return Err(err("the value is not valid TOML (quote strings: \"...\")")),
+    };
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(err("the key is empty or has an empty part"));
+    }
+    let mut node = table;
+    for part in &parts[..parts.len() - 1] {
+        node = node
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| err(&format!("`{part}` is not a table")))?;
+    }
+    node.insert(parts[parts.len() - 1].to_owned(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;

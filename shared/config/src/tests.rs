@@ -1,0 +1,130 @@
+use super::*;
+
+fn paper_config() -> String {
+    std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/four_rooms.toml"
+    ))
+    .unwrap()
+}
+
+fn parse(text: &str, overrides: &[&str]) -> Result<RunConfig, ConfigError> {
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    RunConfig::parse(text, Path::new("configs/four_rooms.toml"), &overrides)
+}
+
+#[test]
+fn the_shipped_four_rooms_config_is_valid_and_holds_the_papers_values() {
+    let c = parse(&paper_config(), &[]).unwrap();
+    assert_eq!(c.env.name(), "four_rooms");
+    assert_eq!(c.run.timesteps, 400_000);
+    assert_eq!(c.rollout.horizon, 70);
+    assert_eq!(c.learner.hidden, vec![400, 600, 600, 300]);
+    assert_eq!(c.learner.batch_size, 100);
+    assert_eq!(c.learner.learning_rate, 5e-4);
+    assert_eq!(c.selector.steps_per_round, 400);
+}
+
+#[test]
+fn an_unknown_key_is_refused_naming_the_file_and_the_key() {
+    let text = paper_config().replace("batch_size = 100", "batch_size = 100\nbatch_sise = 3");
+    let err = parse(&text, &[]).unwrap_err().to_string();
+    assert!(err.contains("configs/four_rooms.toml"), "{err}");
+    assert!(err.contains("learner"), "{err}");
+    assert!(err.contains("batch_sise"), "{err}");
+}
+
+#[test]
+fn a_wrong_type_is_refused_naming_the_key_and_the_expected_type() {
+    let text = paper_config().replace(
+        "updates_per_episode = 100",
+        "updates_per_episode = \"many\"",
+    );
+    let err = parse(&text, &[]).unwrap_err().to_string();
+    assert!(err.contains("learner.updates_per_episode"), "{err}");
+    assert!(err.contains("integer") || err.contains("usize"), "{err}");
+}
+
+#[test]
+fn an_out_of_range_value_is_refused_with_the_range_expected() {
+    let err = parse(&paper_config(), &["rollout.repeat_action_prob=1.5"])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("rollout.repeat_action_prob"), "{err}");
+    assert!(err.contains("[0, 1]") && err.contains("1.5"), "{err}");
+    let err = parse(&paper_config(), &["learner.batch_size=0"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("learner.batch_size") && err.contains(">= 1"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_bad_environment_parameter_is_reported_under_env() {
+    let err = parse(&paper_config(), &["env.step_size=-0.1"])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("env.step_size"), "{err}");
+}
+
+#[test]
+fn an_unknown_environment_is_refused() {
+    let err = parse(&paper_config(), &["env.name=five_rooms"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("five_rooms") && err.contains("four_rooms"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_missing_file_is_reported_with_its_path() {
+    let err = RunConfig::load(Path::new("configs/nope.toml"), &[])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("configs/nope.toml"), "{err}");
+}
+
+#[test]
+fn a_missing_section_is_reported() {
+    let text = paper_config().replace("[eval]", "[evaluation]");
+    let err = parse(&text, &[]).unwrap_err().to_string();
+    assert!(err.contains("evaluation") || err.contains("eval"), "{err}");
+}
+
+#[test]
+fn overrides_apply_with_the_same_checks_as_the_file() {
+    let c = parse(
+        &paper_config(),
+        &[
+            "run.algorithm=gcsl",
+            "learner.hidden=[64, 64]",
+            "run.timesteps=5000",
+        ],
+    )
+    .unwrap();
+    assert_eq!(c.run.algorithm, Algorithm::Gcsl);
+    assert_eq!(c.learner.hidden, vec![64, 64]);
+    assert_eq!(c.run.timesteps, 5000);
+    let err = parse(&paper_config(), &["run.algorithm=ppo"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("run.algorithm") && err.contains("ppo"),
+        "{err}"
+    );
+    let err = parse(&paper_config(), &["no_equals_sign"])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("KEY=VALUE"), "{err}");
+}
+
+#[test]
+fn the_resolved_config_round_trips_through_toml() {
+    let c = parse(&paper_config(), &["seed=7"]).unwrap();
+    let again = parse(&c.to_toml(), &[]).unwrap();
+    assert_eq!(c, again);
+}

@@ -1,0 +1,101 @@
+//! The environments HUGE trains in, behind one [`Env`] trait.
+//!
+//! Every benchmark keeps its full state in the observation vector, so that any stored state can be
+//! scored by the oracle or rendered for a person long after the episode ended (the labeller shows
+//! states from the replay buffer, not live ones). The goal space is a contiguous slice of the
+//! observation ([`EnvSpec::goal_range`]).
+//!
+//! Stepping allocates nothing: observations are written into caller-owned buffers.
+
+pub mod four_rooms;
+pub mod geometry;
+pub mod render;
+
+pub use render::{Rgb64, RENDER_SIZE};
+
+use std::ops::Range;
+
+/// What an agent may do in an environment.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ActionSpace {
+    /// `n` actions, indices `0..n`. For the grid-discretised 2D benchmarks index `k` moves by
+    /// `([-1,0,1][k % 3], [-1,0,1][k / 3])` (so 4 is the no-op), as in the original code.
+    Discrete { n: usize },
+    /// A box `[low, high]` per dimension.
+    Continuous { low: Vec<f32>, high: Vec<f32> },
+}
+
+/// The 2D move of grid-discretised action `index` (granularity 3, as in the original's
+/// `DiscretizedActionEnv`): `([-1,0,1][index % 3], [-1,0,1][index / 3])`, so 4 is the no-op.
+/// `None` outside `0..9`.
+pub fn grid_action_2d(index: usize) -> Option<[f32; 2]> {
+    const LEVELS: [f32; 3] = [-1.0, 0.0, 1.0];
+    (index < 9).then(|| [LEVELS[index % 3], LEVELS[index / 3]])
+}
+
+impl ActionSpace {
+    /// Floats needed to store one action (an index is stored as one exact f32).
+    pub fn stored_dim(&self) -> usize {
+        match self {
+            ActionSpace::Discrete { .. } => 1,
+            ActionSpace::Continuous { low, .. } => low.len(),
+        }
+    }
+}
+
+/// One action, borrowed so that stepping allocates nothing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Action<'a> {
+    Discrete(usize),
+    Continuous(&'a [f32]),
+}
+
+/// Static facts about an environment.
+#[derive(Clone, Debug)]
+pub struct EnvSpec {
+    /// Short name used in configs and run directories, e.g. "four_rooms".
+    pub name: &'static str,
+    /// One sentence a labeller reads above the images.
+    pub description: &'static str,
+    pub obs_dim: usize,
+    /// The goal space is `obs[goal_range]`.
+    pub goal_range: Range<usize>,
+    pub action_space: ActionSpace,
+    /// Number of sub-tasks (objects, cabinets) the success measure counts; 1 for navigation.
+    pub num_subtasks: usize,
+}
+
+impl EnvSpec {
+    pub fn goal_dim(&self) -> usize {
+        self.goal_range.len()
+    }
+    /// The goal-space part of a state.
+    pub fn goal_of<'a>(&self, obs: &'a [f32]) -> &'a [f32] {
+        &obs[self.goal_range.clone()]
+    }
+}
+
+/// A goal-conditioned environment.
+pub trait Env: Send {
+    fn spec(&self) -> &EnvSpec;
+
+    /// Starts an episode and writes the first observation into `obs` (length `spec().obs_dim`).
+    /// Any randomness of the start comes from `rng`, so a seeded rng gives a seeded reset.
+    fn reset(&mut self, rng: &mut dyn rand::RngCore, obs: &mut [f32]);
+
+    /// Applies one action and writes the next observation into `obs`.
+    fn step(&mut self, action: Action<'_>, obs: &mut [f32]);
+
+    /// The task's goal, in goal space (`g_final` in the paper).
+    fn final_goal(&self) -> &[f32];
+
+    /// The oracle ("synthetic human") distance from a state to a goal, as in the paper's
+    /// reward formulas (Appendix C). Lower is closer.
+    fn oracle_distance(&self, obs: &[f32], goal: &[f32]) -> f32;
+
+    /// The success measure of a final state in `[0, 1]`: solved sub-tasks / `num_subtasks`.
+    fn success(&self, obs: &[f32], goal: &[f32]) -> f32;
+
+    /// A 64x64 RGB top-down picture of a state, with the goal marked when given.
+    fn render(&self, obs: &[f32], goal: Option<&[f32]>, out: &mut Rgb64);
+}

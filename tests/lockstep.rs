@@ -1,0 +1,175 @@
+//! End-to-end tests of the lockstep driver: the whole algorithm, in one process, for real.
+
+use huge_config::RunConfig;
+use huge_report::read_metrics;
+use huge_supervisor::lockstep::Silent;
+use huge_supervisor::{run_lockstep, RunDir};
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+
+fn config(overrides: &[&str]) -> RunConfig {
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    RunConfig::load(
+        Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/four_rooms.toml"
+        )),
+        &overrides,
+    )
+    .unwrap()
+}
+
+/// Small networks and a short budget: the schedule is the paper's, the sizes are a test's.
+const TINY: &[&str] = &[
+    "learner.hidden=[32, 32]",
+    "selector.hidden=[32, 32]",
+    "selector.steps_per_round=20",
+    "learner.updates_per_episode=10",
+    "run.timesteps=1500",
+    "eval.every_episodes=10",
+    "eval.episodes=2",
+    "rollout.frontier_start=30",
+    "labels.every_episodes=3",
+];
+
+#[test]
+fn a_seeded_lockstep_run_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, seed: u64| {
+        let run_dir = RunDir::create(&dir.path().join(name)).unwrap();
+        let outcome = run_lockstep(
+            &config(TINY),
+            seed,
+            &run_dir,
+            &AtomicBool::new(false),
+            &mut Silent,
+        )
+        .unwrap();
+        let rows: Vec<_> = outcome
+            .rows
+            .iter()
+            .map(|r| {
+                (
+                    r.timesteps,
+                    r.episodes,
+                    r.labels,
+                    r.eval_success,
+                    r.eval_distance,
+                )
+            })
+            .collect();
+        let policy = std::fs::read(run_dir.checkpoint("policy")).unwrap();
+        let selector = std::fs::read(run_dir.checkpoint("selector")).unwrap();
+        (rows, policy, selector)
+    };
+    let a = run("a", 5);
+    let b = run("b", 5);
+    assert!(a.0.len() > 3, "expected several evaluations, got {:?}", a.0);
+    assert_eq!(a.0, b.0, "same seed, same metrics");
+    assert!(a.1 == b.1, "same seed, same policy weights");
+    assert!(a.2 == b.2, "same seed, same selector weights");
+    let c = run("c", 6);
+    assert!(a.1 != c.1, "another seed must give other weights");
+}
+
+#[test]
+fn a_short_run_learns_to_reach_a_goal_in_the_start_room_within_a_minute() {
+    let started = std::time::Instant::now();
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("near")).unwrap();
+    let overrides = [
+        "env.goal=[0.25, -0.2]", // in the start room, 0.25 from the start
+        "learner.hidden=[64, 64]",
+        "selector.hidden=[64, 64]",
+        "selector.steps_per_round=50",
+        "learner.updates_per_episode=50",
+        "rollout.frontier_start=30",
+        "run.timesteps=12000",
+        "run.stop_on_success=true",
+        "run.success_threshold=0.8",
+        "eval.every_episodes=10",
+    ];
+    let outcome = run_lockstep(
+        &config(&overrides),
+        0,
+        &run_dir,
+        &AtomicBool::new(false),
+        &mut Silent,
+    )
+    .unwrap();
+    let first = outcome.rows.first().unwrap();
+    let best = outcome
+        .rows
+        .iter()
+        .map(|r| r.eval_success)
+        .fold(0.0, f32::max);
+    assert!(
+        first.eval_success < 0.8,
+        "the untrained policy must not already succeed: {first:?}"
+    );
+    assert!(
+        best >= 0.8,
+        "no evaluation reached 80% success: {:?}",
+        outcome.rows
+    );
+    assert!(
+        started.elapsed().as_secs() < 60,
+        "took {:?}",
+        started.elapsed()
+    );
+}
+
+#[test]
+fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("r")).unwrap();
+    let outcome = run_lockstep(
+        &config(TINY),
+        1,
+        &run_dir,
+        &AtomicBool::new(false),
+        &mut Silent,
+    )
+    .unwrap();
+    let p = &run_dir.path;
+    let resolved = RunConfig::load(&p.join("config.toml"), &[]).unwrap();
+    assert_eq!(resolved.seed, 1, "the resolved config records the seed");
+    let rows = read_metrics(&p.join("metrics.csv")).unwrap();
+    assert_eq!(rows.len(), outcome.rows.len());
+    assert!(rows.last().unwrap().timesteps >= 1500);
+    assert!(p.join("checkpoints/policy.safetensors").is_file());
+    assert!(p.join("checkpoints/selector.safetensors").is_file());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["timesteps"], rows.last().unwrap().timesteps);
+    assert!(std::fs::metadata(p.join("curve.png")).unwrap().len() > 1000);
+}
+
+#[test]
+fn a_stop_request_ends_the_run_early_and_still_writes_the_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("stopped")).unwrap();
+    let outcome = run_lockstep(
+        &config(TINY),
+        2,
+        &run_dir,
+        &AtomicBool::new(true),
+        &mut Silent,
+    )
+    .unwrap();
+    assert!(outcome.interrupted);
+    assert!(run_dir.path.join("summary.json").is_file());
+    assert!(run_dir.checkpoint("policy").is_file());
+}
+
+#[test]
+fn an_existing_run_directory_is_never_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("precious.txt"), "keep").unwrap();
+    let err = RunDir::create(dir.path()).err().unwrap().to_string();
+    assert!(err.contains("already exists"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("precious.txt")).unwrap(),
+        "keep"
+    );
+}
