@@ -43,6 +43,24 @@ enum Command {
         #[arg(long)]
         run_dir: Option<PathBuf>,
     },
+    /// Print a markdown table of finished runs (their summary.json files).
+    Report {
+        /// Run directories.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+    },
+    /// Render the benchmark a config names (start state and goal) to a PNG, to see a layout.
+    Render {
+        config: PathBuf,
+        /// Output PNG file.
+        #[arg(long, default_value = "render.png")]
+        out: PathBuf,
+        /// Pixels per render pixel (the render is 64x64).
+        #[arg(long, default_value_t = 6)]
+        scale: u32,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
     /// Check a config without running anything.
     Check {
         config: PathBuf,
@@ -60,6 +78,32 @@ fn main() {
 
 fn real_main() -> Result<()> {
     match Cli::parse().command {
+        Command::Report { runs } => {
+            let summaries = runs
+                .iter()
+                .map(|r| huge_report::Summary::read(&r.join(huge_report::SUMMARY_FILE)))
+                .collect::<Result<Vec<_>>>()?;
+            print!("{}", huge_report::results_table(&summaries));
+            Ok(())
+        }
+        Command::Render {
+            config,
+            out,
+            scale,
+            overrides,
+        } => {
+            let config = RunConfig::load(&config, &overrides)?;
+            let mut env = config.env.build();
+            let mut obs = vec![0.0; env.spec().obs_dim];
+            env.reset(&mut rand::rngs::OsRng, &mut obs);
+            let mut image = huge_envs::Rgb64::default();
+            env.render(&obs, Some(env.final_goal()), &mut image);
+            image
+                .write_png(&out, scale)
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!("{}", out.display());
+            Ok(())
+        }
         Command::Check { config, overrides } => {
             let c = RunConfig::load(&config, &overrides)?;
             println!(
