@@ -14,7 +14,7 @@
 
 use crate::run_dir::RunDir;
 use anyhow::{Context, Result};
-use huge_config::{Algorithm, RunConfig};
+use huge_config::{Algorithm, RunConfig, TimestepAccounting};
 use huge_envs::ActionSpace;
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
 use huge_learner::Learner;
@@ -101,7 +101,8 @@ pub fn run_lockstep(
         config.rollout.clone(),
         config.run.algorithm == Algorithm::Huge,
     );
-    let (mut timesteps, mut episodes) = (0u64, 0u64);
+    // `timesteps` counts real env steps; `charged` is what the budget sees (see TimestepAccounting).
+    let (mut timesteps, mut episodes, mut charged) = (0u64, 0u64, 0u64);
     let mut evaluate = |rollout: &mut RolloutWorker,
                         progress: &mut dyn Progress,
                         timesteps: u64,
@@ -142,7 +143,7 @@ pub fn run_lockstep(
 
     let mut interrupted = false;
     let mut last_eval_episode = 0;
-    while timesteps < budget {
+    while charged < budget {
         if stop.load(Ordering::Relaxed) {
             interrupted = true;
             break;
@@ -151,6 +152,10 @@ pub fn run_lockstep(
         let episode = episodes;
         let trajectory = rollout.explore_episode();
         timesteps += trajectory.len() as u64;
+        charged += match config.run.timestep_accounting {
+            TimestepAccounting::EnvSteps => trajectory.len() as u64,
+            TimestepAccounting::Horizon => r.horizon as u64,
+        };
         episodes += 1;
         learner.on_trajectory(&trajectory);
         selector.on_trajectory(&trajectory);

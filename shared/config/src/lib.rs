@@ -92,6 +92,21 @@ pub struct RunSection {
     /// End the run at the first evaluation that reaches `success_threshold`.
     #[serde(default)]
     pub stop_on_success: bool,
+    /// How an episode counts against `timesteps`.
+    #[serde(default)]
+    pub timestep_accounting: TimestepAccounting,
+}
+
+/// How episodes are charged against the budget. metrics.csv always records real env steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimestepAccounting {
+    /// The steps the episode actually took.
+    #[default]
+    EnvSteps,
+    /// `rollout.horizon` per episode whatever its length: how the paper's code counted
+    /// (`total_timesteps += max_path_length`), so 4e5 means about 5715 Four Rooms episodes.
+    Horizon,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
