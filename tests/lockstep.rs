@@ -179,11 +179,28 @@ fn horizon_accounting_charges_the_horizon_per_episode_like_the_papers_code() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = RunDir::create(&dir.path().join("h")).unwrap();
     let mut overrides = TINY.to_vec();
-    overrides.extend(["run.timestep_accounting=horizon", "run.timesteps=700", "run.algorithm=gcsl"]);
-    let outcome = run_lockstep(&config(&overrides), 3, &run_dir, &AtomicBool::new(false), &mut Silent).unwrap();
+    overrides.extend([
+        "run.timestep_accounting=horizon",
+        "run.timesteps=700",
+        "run.algorithm=gcsl",
+    ]);
+    let outcome = run_lockstep(
+        &config(&overrides),
+        3,
+        &run_dir,
+        &AtomicBool::new(false),
+        &mut Silent,
+    )
+    .unwrap();
     let last = outcome.rows.last().unwrap();
     assert_eq!(last.episodes, 10, "700 / horizon 70 = 10 episodes");
-    assert!(last.timesteps < 700, "the real steps are recorded, and early episodes are shorter: {last:?}");
+    assert!(
+        last.timesteps < 700,
+        "the real steps are recorded, and early episodes are shorter: {last:?}"
+    );
     assert_eq!(last.labels, 0, "the GCSL baseline asks for no labels");
-    assert!(!run_dir.checkpoint("selector").exists(), "and trains no selector");
+    assert!(
+        !run_dir.checkpoint("selector").exists(),
+        "and trains no selector"
+    );
 }
