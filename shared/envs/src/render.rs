@@ -201,22 +201,7 @@ pub fn draw_capsule(
     radius: f32,
     rgb: [u8; 3],
 ) {
-    if a == b {
-        fill_circle(canvas, view, a, radius, rgb);
-        return;
-    }
-    let (pa, pb) = (view.to_pixel(a), view.to_pixel(b));
-    let mut builder = PathBuilder::new();
-    builder.move_to(pa[0], pa[1]);
-    builder.line_to(pb[0], pb[1]);
-    if let Some(path) = builder.finish() {
-        let stroke = Stroke {
-            width: view.length(2.0 * radius),
-            line_cap: LineCap::Round,
-            ..Stroke::default()
-        };
-        canvas.stroke_path(&path, &paint(rgb), &stroke, Transform::identity(), None);
-    }
+    draw_capsules(canvas, view, &[(a, b)], radius, rgb);
 }
 
 /// Draws several capsules of one `radius` as a single shape, so that where they overlap the

@@ -42,7 +42,7 @@ pub fn init_torch(seed: u64, threads: i32) -> std::sync::MutexGuard<'static, ()>
 
 /// Treats denormal floats as zero on this thread (libtorch with one intra-op thread computes
 /// on the caller's thread). Adam's second-moment estimates decay into denormals over a long
-/// run, and x86 handles those in microcode: measured here, a GCSL update of the paper's
+/// run, and x86 handles those in microcode: in an ad-hoc probe here, a GCSL update of the paper's
 /// network slowed from 7.6 ms to 18.6 ms within 1000 updates without this, and stayed at
 /// 8.4-9.3 ms with it.
 pub fn flush_denormals_to_zero() {
