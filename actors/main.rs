@@ -43,6 +43,37 @@ enum Command {
         #[arg(long)]
         run_dir: Option<PathBuf>,
     },
+    /// Live actors of a multi-process run: rates, policy lag, queues, drops, restarts.
+    Status {
+        run_dir: PathBuf,
+        /// Seconds between the two readings the rates come from.
+        #[arg(long, default_value_t = 1.0)]
+        interval: f64,
+    },
+    /// Attach a labeller to a running job; it answers until stopped (Ctrl-C) and can attach again.
+    Label {
+        /// The run directory of the job.
+        #[arg(long = "run")]
+        run_dir: PathBuf,
+        /// A name for this labeller (several may attach at once).
+        #[arg(long, default_value = "attached")]
+        name: String,
+        /// Stop after this many labels (default: until Ctrl-C or the run ends).
+        #[arg(long)]
+        max_labels: Option<u64>,
+    },
+    /// One actor of a multi-process run (started by the supervisor, not by hand).
+    #[command(hide = true)]
+    Actor {
+        role: String,
+        #[arg(long)]
+        run_dir: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        index: usize,
+        /// The supervisor's pid: the actor exits when it dies.
+        #[arg(long)]
+        parent: u32,
+    },
     /// Print a markdown table of finished runs (their summary.json files).
     Report {
         /// Run directories.
@@ -78,6 +109,27 @@ fn main() {
 
 fn real_main() -> Result<()> {
     match Cli::parse().command {
+        Command::Status { run_dir, interval } => {
+            print!(
+                "{}",
+                huge_supervisor::status_view::render_status(
+                    &run_dir,
+                    std::time::Duration::from_secs_f64(interval.max(0.1))
+                )?
+            );
+            Ok(())
+        }
+        Command::Label {
+            run_dir,
+            name,
+            max_labels,
+        } => huge_supervisor::attach::attach_labeller(&run_dir, &name, max_labels),
+        Command::Actor {
+            role,
+            run_dir,
+            index,
+            parent,
+        } => huge_supervisor::attach::run_actor(&role, &run_dir, index, parent),
         Command::Report { runs } => {
             let summaries = runs
                 .iter()
@@ -124,16 +176,13 @@ fn real_main() -> Result<()> {
         } => {
             let config_path = config;
             let config = RunConfig::load(&config_path, &overrides)?;
-            if !lockstep {
-                anyhow::bail!("the multi-process pipeline is not part of this build yet; add --lockstep to run all roles in one process");
-            }
             let seed = seed.unwrap_or(config.seed);
             let algorithm = format!("{:?}", config.run.algorithm).to_lowercase();
             let path = run_dir.unwrap_or_else(|| {
                 PathBuf::from("runs").join(default_run_name(config.env.name(), &algorithm, seed))
             });
             let run_dir = RunDir::create(&path)?;
-            init_logging(&run_dir)?;
+            init_logging(&run_dir, if lockstep { "lockstep" } else { "supervisor" })?;
             let stop = Arc::new(AtomicBool::new(false));
             let flag = stop.clone();
             ctrlc::set_handler(move || {
@@ -144,6 +193,17 @@ fn real_main() -> Result<()> {
             })
             .context("installing the Ctrl-C handler")?;
             eprintln!("run directory: {}", run_dir.path.display());
+            if !lockstep {
+                let mut config = config;
+                config.seed = seed;
+                let outcome = huge_supervisor::pipeline::run_pipeline(&config, &run_dir, &stop)?;
+                println!("{}", outcome.summary.render_text());
+                println!("restarts: {:?}", outcome.restarts);
+                if outcome.interrupted {
+                    println!("(interrupted before the budget; everything up to now is saved)");
+                }
+                return Ok(());
+            }
             let mut progress = Bar::new(config.run.timesteps);
             let outcome = run_lockstep(&config, seed, &run_dir, &stop, &mut progress)?;
             progress.bar.finish_and_clear();
@@ -160,9 +220,8 @@ fn real_main() -> Result<()> {
 }
 
 /// Logs go to the run directory; the terminal gets the progress bar.
-fn init_logging(run_dir: &RunDir) -> Result<()> {
-    let file =
-        std::fs::File::create(run_dir.log_path("lockstep")).context("creating the log file")?;
+fn init_logging(run_dir: &RunDir, process: &str) -> Result<()> {
+    let file = std::fs::File::create(run_dir.log_path(process)).context("creating the log file")?;
     let filter =
         tracing_subscriber::EnvFilter::try_from_env("HUGE_LOG").unwrap_or_else(|_| "info".into());
     tracing_subscriber::fmt()

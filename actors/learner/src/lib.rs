@@ -5,7 +5,7 @@ use huge_config::RunConfig;
 use huge_learn::gcsl::{GcslLearner, GcslSettings, ReplayBuffer};
 use huge_learn::net::NetConfig;
 use huge_learn::policy::DiscretePolicy;
-use huge_learn::weights::{flatten_into, save_checkpoint};
+use huge_learn::weights::{flatten_into, load_checkpoint, save_checkpoint};
 use huge_protocol::{EpisodeKind, Model, Trajectory, WeightSnapshot};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -109,5 +109,10 @@ impl Learner {
 
     pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
         save_checkpoint(&self.gcsl.policy.vs, path)
+    }
+
+    /// Resumes from a checkpoint (a restarted learner; its replay buffer starts empty).
+    pub fn load_checkpoint(&mut self, path: &Path) -> Result<()> {
+        load_checkpoint(&mut self.gcsl.policy.vs, path)
     }
 }

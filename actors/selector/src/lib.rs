@@ -10,7 +10,7 @@ use huge_learn::net::NetConfig;
 use huge_learn::selector::{
     Comparison, GoalSelector, RoundStats, SelectorSettings, SelectorTrainer,
 };
-use huge_learn::weights::{flatten_into, save_checkpoint};
+use huge_learn::weights::{flatten_into, load_checkpoint, save_checkpoint};
 use huge_protocol::{Answer, EpisodeKind, Label, Model, Query, Trajectory, WeightSnapshot};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -179,5 +179,10 @@ impl SelectorActor {
 
     pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
         save_checkpoint(&self.trainer.selector.vs, path)
+    }
+
+    /// Resumes from a checkpoint (a restarted trainer; its comparisons start empty).
+    pub fn load_checkpoint(&mut self, path: &Path) -> Result<()> {
+        load_checkpoint(&mut self.trainer.selector.vs, path)
     }
 }

@@ -13,8 +13,16 @@
 //! logs/            one log file per process
 //! ```
 
+pub mod actor_runtime;
+pub mod attach;
+pub mod cleanup;
 pub mod lockstep;
+pub mod pipeline;
+pub mod processes;
+pub mod roles;
 pub mod run_dir;
+pub mod status;
+pub mod status_view;
 
 pub use lockstep::{run_lockstep, LockstepOutcome};
 pub use run_dir::RunDir;

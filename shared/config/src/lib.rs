@@ -44,6 +44,9 @@ pub struct RunConfig {
     pub eval: EvalConfig,
     #[serde(default)]
     pub runtime: RuntimeConfig,
+    /// The multi-process pipeline (ignored by `--lockstep`).
+    #[serde(default)]
+    pub pipeline: PipelineConfig,
 }
 
 /// Which benchmark, and its parameters (the paper's when left out).
@@ -188,6 +191,92 @@ impl Default for RuntimeConfig {
         RuntimeConfig {
             torch_threads: 1,
             checkpoint_every_episodes: 1000,
+        }
+    }
+}
+
+/// Where labels come from in the multi-process pipeline.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LabelSource {
+    /// The supervisor starts the synthetic labeller.
+    #[default]
+    Synthetic,
+    /// People: labellers attach with `huge label --run DIR` when they want.
+    People,
+}
+
+/// When a dead or hung actor is started again.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RestartWhen {
+    Never,
+    /// After a crash or a hang, not after a clean exit.
+    #[default]
+    OnFailure,
+    Always,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RestartPolicy {
+    pub when: RestartWhen,
+    /// At most this many restarts within `window_s`; one more fails the run.
+    pub max_restarts: u32,
+    pub window_s: f64,
+    /// Back-off before the first restart; doubled for each further one in the window.
+    pub backoff_s: f64,
+}
+
+impl Default for RestartPolicy {
+    fn default() -> Self {
+        RestartPolicy {
+            when: RestartWhen::OnFailure,
+            max_restarts: 5,
+            window_s: 60.0,
+            backoff_s: 0.2,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PipelineConfig {
+    pub rollout_workers: usize,
+    pub labels: LabelSource,
+    /// Policy updates per env step (paper: updates_per_episode per ~horizon steps); 0 lets the
+    /// learner run free, as fast as it can.
+    pub updates_per_step: f64,
+    /// The learner publishes a policy snapshot every this many updates.
+    pub snapshot_every_updates: u64,
+    /// A query not answered within this time expires; training goes on without it.
+    pub query_timeout_s: f64,
+    /// Actors write a heartbeat this often; one silent for `hung_after_s` counts as hung.
+    pub heartbeat_s: f64,
+    pub hung_after_s: f64,
+    /// After a stop message, wait this long before SIGTERM, and as long again before SIGKILL.
+    pub grace_s: f64,
+    pub rollout_restart: RestartPolicy,
+    pub learner_restart: RestartPolicy,
+    pub selector_restart: RestartPolicy,
+    pub labeller_restart: RestartPolicy,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        PipelineConfig {
+            rollout_workers: 1,
+            labels: LabelSource::Synthetic,
+            updates_per_step: 100.0 / 70.0,
+            snapshot_every_updates: 100,
+            query_timeout_s: 30.0,
+            heartbeat_s: 0.5,
+            hung_after_s: 10.0,
+            grace_s: 2.0,
+            rollout_restart: RestartPolicy::default(),
+            learner_restart: RestartPolicy::default(),
+            selector_restart: RestartPolicy::default(),
+            labeller_restart: RestartPolicy::default(),
         }
     }
 }

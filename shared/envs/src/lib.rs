@@ -9,6 +9,8 @@
 
 pub mod four_rooms;
 pub mod geometry;
+pub mod maze;
+pub mod pusher;
 pub mod render;
 
 pub use render::{Rgb64, RENDER_SIZE};

@@ -1,0 +1,52 @@
+//! Cleaning up after runs that crashed: every run has its own iceoryx2 namespace
+//! (`huge_<run id>_...`), so a new run would never touch an old run's leftovers by itself.
+
+use anyhow::Result;
+use huge_ipc::{cleanup_stale, RunId};
+use std::collections::BTreeSet;
+
+/// The ids of every run that has iceoryx2 files on this machine.
+pub fn runs_with_files() -> BTreeSet<String> {
+    let mut ids = BTreeSet::new();
+    let mut scan = |dir: &str, recurse: bool| {
+        let mut stack = vec![std::path::PathBuf::from(dir)];
+        while let Some(d) = stack.pop() {
+            let Ok(entries) = std::fs::read_dir(&d) else {
+                continue;
+            };
+            for e in entries.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if let Some(rest) = name.strip_prefix("huge_") {
+                    if let Some((id, _)) = rest.split_once('_') {
+                        ids.insert(id.to_owned());
+                    }
+                } else if recurse && e.file_type().map(|t| t.is_dir()).unwrap_or(false) {
+                    stack.push(e.path());
+                }
+            }
+        }
+    };
+    scan("/dev/shm", false);
+    scan("/tmp", false);
+    scan("/tmp/iceoryx2", true);
+    ids
+}
+
+/// Removes what dead processes of any run left behind; live runs are left alone.
+pub fn cleanup_crashed_runs() -> Result<usize> {
+    let mut removed = 0;
+    for id in runs_with_files() {
+        if let Ok(run) = RunId::new(&id) {
+            let report = cleanup_stale(&run)?;
+            removed += report.removed_dead_nodes;
+            if report.removed_dead_nodes > 0 {
+                tracing::info!(
+                    run = id,
+                    nodes = report.removed_dead_nodes,
+                    "removed resources of dead processes"
+                );
+            }
+        }
+    }
+    Ok(removed)
+}

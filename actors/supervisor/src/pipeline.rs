@@ -1,0 +1,286 @@
+//! The multi-process driver: the supervisor's side.
+//!
+//! It starts one process per actor, watches them (exit, heartbeat), restarts them by their
+//! policy, turns rollout worker 0's evaluations into metrics rows, and ends the run when the
+//! budget is spent, the task is solved (`run.stop_on_success`) or the user presses Ctrl-C.
+
+use crate::processes::{ActorSpec, ActorState, SupervisedChild};
+use crate::run_dir::RunDir;
+use crate::status::{
+    now_unix, read_actor_statuses, stop_file, write_json_atomic, ActorStatus, SupervisedActor,
+    SupervisorStatus,
+};
+use anyhow::{bail, Context, Result};
+use huge_config::{LabelSource, RunConfig, TimestepAccounting};
+use huge_report::{plot_learning_curve, MetricsRow, MetricsWriter, Summary};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Counter and value names the actors report (see `actors::*`).
+pub mod keys {
+    pub const ENV_STEPS: &str = "env_steps";
+    pub const EPISODES: &str = "episodes";
+    pub const EVALS: &str = "evals";
+    pub const EVAL_SUCCESS: &str = "eval_success";
+    pub const EVAL_DISTANCE: &str = "eval_distance";
+    pub const LABELS: &str = "labels";
+    pub const UPDATES: &str = "updates";
+}
+
+pub struct PipelineOutcome {
+    pub summary: Summary,
+    pub rows: Vec<MetricsRow>,
+    pub interrupted: bool,
+    pub restarts: BTreeMap<String, u32>,
+}
+
+/// The actors a config asks for, in start order.
+pub fn actor_specs(config: &RunConfig, run_dir: &RunDir) -> Vec<ActorSpec> {
+    let parent = std::process::id().to_string();
+    let p = &config.pipeline;
+    let dir = run_dir.path.to_string_lossy().into_owned();
+    let spec =
+        |name: String, role: &str, index: usize, restart: &huge_config::RestartPolicy| ActorSpec {
+            log: run_dir.log_path(&name),
+            args: vec![
+                "actor".into(),
+                role.into(),
+                "--run-dir".into(),
+                dir.clone(),
+                "--index".into(),
+                index.to_string(),
+                "--parent".into(),
+                parent.clone(),
+            ],
+            restart: restart.clone(),
+            name,
+        };
+    let mut specs = vec![
+        spec("learner".into(), "learner", 0, &p.learner_restart),
+        spec("selector".into(), "selector", 0, &p.selector_restart),
+    ];
+    if p.labels == LabelSource::Synthetic {
+        specs.push(spec("labeller".into(), "labeller", 0, &p.labeller_restart));
+    }
+    for i in 0..p.rollout_workers {
+        specs.push(spec(
+            format!("rollout-{i}"),
+            "rollout",
+            i,
+            &p.rollout_restart,
+        ));
+    }
+    specs
+}
+
+pub fn run_pipeline(
+    config: &RunConfig,
+    run_dir: &RunDir,
+    stop: &AtomicBool,
+) -> Result<PipelineOutcome> {
+    let started = Instant::now();
+    std::fs::write(run_dir.config_path(), config.to_toml())
+        .with_context(|| format!("writing {}", run_dir.config_path().display()))?;
+    let _ = std::fs::remove_file(stop_file(&run_dir.path));
+    crate::cleanup::cleanup_crashed_runs()
+        .context("cleaning resources crashed earlier runs left behind")?;
+    let run_id = crate::roles::create_run_id(&run_dir.path)?;
+
+    let mut children = Vec::new();
+    for spec in actor_specs(config, run_dir) {
+        let name = spec.name.clone();
+        children
+            .push(SupervisedChild::start(spec).with_context(|| format!("starting actor {name}"))?);
+    }
+    let mut metrics = MetricsWriter::create(&run_dir.path)?;
+    let mut rows = Vec::new();
+    let (mut evals_seen, mut interrupted, mut failure) = (0u64, false, None);
+    let p = &config.pipeline;
+    let tick = Duration::from_millis(100);
+    loop {
+        std::thread::sleep(tick);
+        let statuses = read_actor_statuses(&run_dir.path);
+        for child in children.iter_mut() {
+            child.poll()?;
+            if child.state == ActorState::Running
+                && is_hung(child, statuses.get(&child.spec.name), p.hung_after_s)
+            {
+                tracing::warn!(
+                    actor = child.spec.name,
+                    "no heartbeat for {} s: killing it as hung",
+                    p.hung_after_s
+                );
+                child.kill_as_hung();
+            }
+            if child.state == ActorState::Failed && failure.is_none() {
+                failure = Some(format!(
+                    "actor {} failed ({:?}) more often than its restart policy allows; see {}",
+                    child.spec.name,
+                    child.last_exit,
+                    child.spec.log.display()
+                ));
+            }
+        }
+        write_supervisor_status(run_dir, &children)?;
+
+        // Metrics: a new evaluation by rollout worker 0 becomes a row with the run's totals.
+        let totals = Totals::of(&statuses, config);
+        if let Some(w0) = statuses.get("rollout-0") {
+            let evals = w0.counters.get(keys::EVALS).copied().unwrap_or(0);
+            if evals > evals_seen {
+                evals_seen = evals;
+                let row = MetricsRow {
+                    timesteps: totals.env_steps,
+                    episodes: totals.episodes,
+                    labels: totals.labels,
+                    eval_success: w0
+                        .values
+                        .get(keys::EVAL_SUCCESS)
+                        .copied()
+                        .unwrap_or(f64::NAN) as f32,
+                    eval_distance: w0
+                        .values
+                        .get(keys::EVAL_DISTANCE)
+                        .copied()
+                        .unwrap_or(f64::NAN) as f32,
+                    wall_s: started.elapsed().as_secs_f64(),
+                };
+                metrics.append(&row)?;
+                rows.push(row);
+                tracing::info!(?row, "eval");
+                if config.run.stop_on_success && row.eval_success >= config.run.success_threshold {
+                    break;
+                }
+            }
+        }
+        if totals.charged >= config.run.timesteps || failure.is_some() {
+            break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+    }
+
+    stop_all(&mut children, run_dir, Duration::from_secs_f64(p.grace_s))?;
+    write_supervisor_status(run_dir, &children)?;
+    huge_ipc::cleanup_stale(&run_id).context("cleaning up shared memory after the run")?;
+    if let Some(message) = failure {
+        bail!(message);
+    }
+    let algorithm = format!("{:?}", config.run.algorithm).to_lowercase();
+    let summary = Summary::from_rows(
+        &run_dir.name,
+        config.env.name(),
+        &algorithm,
+        config.seed,
+        &rows,
+        config.run.success_threshold,
+    );
+    summary.write(&run_dir.path)?;
+    plot_learning_curve(
+        &rows,
+        &format!(
+            "{algorithm} on {} (seed {}, multi-process)",
+            config.env.name(),
+            config.seed
+        ),
+        &run_dir.curve_path(),
+    )?;
+    let restarts = children
+        .iter()
+        .map(|c| (c.spec.name.clone(), c.restarts))
+        .collect();
+    Ok(PipelineOutcome {
+        summary,
+        rows,
+        interrupted,
+        restarts,
+    })
+}
+
+/// The run's totals, summed over the actors' latest status files.
+struct Totals {
+    env_steps: u64,
+    episodes: u64,
+    labels: u64,
+    charged: u64,
+}
+
+impl Totals {
+    fn of(statuses: &BTreeMap<String, ActorStatus>, config: &RunConfig) -> Totals {
+        let sum = |prefix: &str, key: &str| {
+            statuses
+                .iter()
+                .filter(|(n, _)| n.starts_with(prefix))
+                .map(|(_, s)| s.counters.get(key).copied().unwrap_or(0))
+                .sum::<u64>()
+        };
+        let env_steps = sum("rollout-", keys::ENV_STEPS);
+        let episodes = sum("rollout-", keys::EPISODES);
+        let charged = match config.run.timestep_accounting {
+            TimestepAccounting::EnvSteps => env_steps,
+            TimestepAccounting::Horizon => episodes * config.rollout.horizon as u64,
+        };
+        Totals {
+            env_steps,
+            episodes,
+            labels: sum("selector", keys::LABELS),
+            charged,
+        }
+    }
+}
+
+/// Hung: running, and its last heartbeat (or its start, before the first one) is too old.
+fn is_hung(child: &SupervisedChild, status: Option<&ActorStatus>, hung_after_s: f64) -> bool {
+    let Some(pid) = child.pid() else { return false };
+    match status {
+        Some(s) if s.pid == pid => now_unix() - s.heartbeat_unix > hung_after_s,
+        // No heartbeat from this incarnation yet: give it the start-up allowance.
+        _ => false,
+    }
+}
+
+/// The stop file, then SIGTERM after `grace`, then SIGKILL after another `grace`; all at once.
+fn stop_all(children: &mut [SupervisedChild], run_dir: &RunDir, grace: Duration) -> Result<()> {
+    let file = stop_file(&run_dir.path);
+    std::fs::create_dir_all(file.parent().expect("has a parent"))?;
+    std::fs::write(&file, b"stop\n")?;
+    let wait_all = |children: &mut [SupervisedChild], timeout: Duration| {
+        let deadline = Instant::now() + timeout;
+        for c in children.iter_mut() {
+            c.wait_for_exit(deadline.saturating_duration_since(Instant::now()));
+        }
+    };
+    wait_all(children, grace);
+    children.iter().for_each(|c| c.signal(libc::SIGTERM));
+    wait_all(children, grace);
+    children.iter().for_each(|c| c.signal(libc::SIGKILL));
+    wait_all(children, Duration::from_secs(5));
+    for c in children.iter_mut() {
+        c.stop(Duration::ZERO);
+    }
+    Ok(())
+}
+
+fn write_supervisor_status(run_dir: &RunDir, children: &[SupervisedChild]) -> Result<()> {
+    let actors = children
+        .iter()
+        .map(|c| SupervisedActor {
+            name: c.spec.name.clone(),
+            pid: c.pid().unwrap_or(0),
+            restarts: c.restarts,
+            state: format!("{:?}", c.state).to_lowercase(),
+        })
+        .collect();
+    let status = SupervisorStatus {
+        pid: std::process::id(),
+        heartbeat_unix: now_unix(),
+        actors,
+    };
+    write_json_atomic(
+        &crate::status::status_dir(&run_dir.path).join("supervisor.json"),
+        &status,
+    )
+}

@@ -1,0 +1,409 @@
+//! The actor processes: each wraps one role's struct (the same ones the lockstep driver
+//! uses) with its ports, its heartbeat and its pacing. Plumbing only: the algorithm stays in
+//! the role crates.
+//!
+//! Pacing, so that 2 cores can carry every actor and nobody spins:
+//! - the learner blocks until trajectories arrive, then does `updates_per_step` updates per
+//!   new env step (or runs free when that is 0), publishing weights every
+//!   `snapshot_every_updates`;
+//! - a rollout worker waits (blocking on the weights topic) while the learner is more than an
+//!   episode behind that ratio, so exploration never races ahead of learning;
+//! - the selector trainer asks `labels.per_round` queries every `labels.every_episodes`
+//!   episodes, trains when all are answered or `query_timeout_s` passed (unanswered ones count
+//!   as timed out and training goes on with what it has);
+//! - a labeller blocks until queries arrive.
+
+use crate::actor_runtime::ActorRuntime;
+use crate::pipeline::keys;
+use crate::status::{read_json, status_dir, ActorStatus};
+use anyhow::{Context, Result};
+use huge_config::{Algorithm, RunConfig};
+use huge_envs::ActionSpace;
+use huge_ipc::{RunId, RunNode, Waiter, WakeSource};
+use huge_labeller::{SyntheticLabeller, SyntheticSettings};
+use huge_learner::Learner;
+use huge_protocol::{Answer, EpisodeKind, Label, Model, WeightSnapshot};
+use huge_rollout::RolloutWorker;
+use huge_selector::SelectorActor;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// The iceoryx2 namespace of a run, kept in the run directory so that labellers attaching
+/// later (`huge label --run DIR`) find it.
+pub fn run_id(run_dir: &Path) -> Result<RunId> {
+    let path = run_dir.join("control").join("run_id");
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "reading {}: is {} a multi-process run directory?",
+            path.display(),
+            run_dir.display()
+        )
+    })?;
+    Ok(RunId::new(text.trim())?)
+}
+
+/// Creates the run id file: `r<pid>-<seconds>`, unique on this machine, iceoryx2-safe.
+pub fn create_run_id(run_dir: &Path) -> Result<RunId> {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let id = RunId::new(&format!("r{}-{secs}", std::process::id()))?;
+    let path = run_dir.join("control").join("run_id");
+    std::fs::create_dir_all(path.parent().expect("has a parent"))?;
+    std::fs::write(&path, id.as_str())?;
+    Ok(id)
+}
+
+/// Counters of an earlier incarnation of this actor (after a restart), so versions stay monotone.
+fn previous_status(run_dir: &Path, name: &str) -> ActorStatus {
+    read_json(&status_dir(run_dir).join(format!("{name}.json"))).unwrap_or_default()
+}
+
+fn role_seed(seed: u64, role: u64, incarnation: u64) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(role)
+        .wrapping_add(incarnation << 32)
+}
+
+fn discrete_actions(
+    config: &RunConfig,
+) -> Result<(usize, std::ops::Range<usize>, usize, Vec<f32>)> {
+    let env = config.env.build();
+    let spec = env.spec();
+    let ActionSpace::Discrete { n } = spec.action_space else {
+        anyhow::bail!("{}: continuous actions are not supported yet", spec.name)
+    };
+    Ok((
+        spec.obs_dim,
+        spec.goal_range.clone(),
+        n,
+        env.final_goal().to_vec(),
+    ))
+}
+
+pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -> Result<()> {
+    let before = previous_status(run_dir, "learner");
+    let incarnation = before.counters.get("incarnation").map_or(0, |n| n + 1);
+    rt.set_counter("incarnation", incarnation);
+    let (obs_dim, goal_range, n_actions, _) = discrete_actions(config)?;
+    let guard = huge_learn::init_torch(
+        role_seed(config.seed, 1, incarnation),
+        config.runtime.torch_threads,
+    );
+    let mut learner = Learner::new(
+        config,
+        obs_dim,
+        goal_range,
+        n_actions,
+        role_seed(config.seed, 1, incarnation),
+    )?;
+    drop(guard);
+    let checkpoint = run_dir.join("checkpoints").join("policy.safetensors");
+    if checkpoint.exists() {
+        learner.load_checkpoint(&checkpoint)?;
+    }
+    // Versions count updates across incarnations: a restarted learner must not publish
+    // "older" weights that the rollout workers would ignore.
+    let mut updates = before.counters.get(keys::UPDATES).copied().unwrap_or(0);
+    let node = RunNode::join(&run_id(run_dir)?, "learner")?;
+    let trajectories = node.trajectory_subscriber()?;
+    let mut snapshot = learner.snapshot();
+    let weights = node.weight_publisher(Model::Policy, snapshot.weights.len())?;
+    weights.publish_weights(updates, &snapshot.weights)?;
+    let waiter = Waiter::new()?;
+    let p = &config.pipeline;
+    let mut steps_received = before.counters.get("steps_received").copied().unwrap_or(0) as f64;
+    let mut updates_due = 0.0f64;
+    let mut last_checkpoint = Instant::now();
+    while !rt.should_stop() {
+        let free_running = p.updates_per_step == 0.0;
+        let idle = !free_running && updates_due < 1.0;
+        let timeout = if idle {
+            rt.until_next_beat()
+        } else {
+            Duration::ZERO
+        };
+        waiter.wait(&[&trajectories as &dyn WakeSource], timeout)?;
+        while let Some(view) = trajectories.receive()? {
+            let t = view.to_owned();
+            drop(view);
+            if t.kind != EpisodeKind::Eval {
+                steps_received += t.len() as f64;
+                if t.kind == EpisodeKind::Explore {
+                    updates_due += p.updates_per_step * t.len() as f64;
+                }
+            }
+            learner.on_trajectory(&t);
+            rt.add("trajectories", 1);
+        }
+        let chunk = if free_running {
+            p.snapshot_every_updates as usize
+        } else {
+            (updates_due.floor() as usize).min(p.snapshot_every_updates as usize)
+        };
+        if chunk > 0 && learner.buffer().len() > 0 {
+            learner.train(chunk);
+            updates += chunk as u64;
+            updates_due = (updates_due - chunk as f64).max(0.0);
+            learner.snapshot_into(&mut snapshot);
+            weights.publish_weights(updates, &snapshot.weights)?;
+            rt.set_counter(keys::UPDATES, updates);
+            rt.set("policy_version", updates as f64);
+        }
+        weights.offer_to_late_joiners()?;
+        if last_checkpoint.elapsed() > Duration::from_secs(30) {
+            learner.save_checkpoint(&checkpoint)?;
+            last_checkpoint = Instant::now();
+        }
+        rt.set_counter("steps_received", steps_received as u64);
+        rt.set("queue_updates_due", updates_due);
+        rt.beat()?;
+    }
+    learner.save_checkpoint(&checkpoint)?;
+    rt.beat_now()
+}
+
+pub fn run_rollout(
+    config: &RunConfig,
+    run_dir: &Path,
+    index: usize,
+    rt: &mut ActorRuntime,
+) -> Result<()> {
+    let name = format!("rollout-{index}");
+    let before = previous_status(run_dir, &name);
+    let incarnation = before.counters.get("incarnation").map_or(0, |n| n + 1);
+    rt.set_counter("incarnation", incarnation);
+    // A restarted worker keeps counting where it stopped: its totals are the run's budget.
+    for key in [keys::ENV_STEPS, keys::EPISODES, keys::EVALS] {
+        rt.set_counter(key, before.counters.get(key).copied().unwrap_or(0));
+    }
+    let seed = role_seed(config.seed, 10 + index as u64, incarnation);
+    let guard = huge_learn::init_torch(seed, config.runtime.torch_threads);
+    let mut worker = RolloutWorker::new(index as u32, config, seed);
+    drop(guard);
+    worker.episodes = before.counters.get(keys::EPISODES).copied().unwrap_or(0);
+    let node = RunNode::join(&run_id(run_dir)?, &name)?;
+    let policy = node.weight_subscriber(Model::Policy)?;
+    let selector = node.weight_subscriber(Model::Selector)?;
+    let trajectories = node.trajectory_publisher(config.rollout.horizon * 4)?;
+    let waiter = Waiter::new()?;
+    let p = &config.pipeline;
+    let workers = p.rollout_workers as f64;
+    let eval_every = (config.eval.every_episodes / p.rollout_workers).max(1) as u64;
+    let mut steps_after_random = 0.0f64;
+    // Returns true when new policy weights were loaded.
+    let load_latest = |worker: &mut RolloutWorker| -> Result<bool> {
+        let mut got_policy = false;
+        if let Some(v) = policy.receive_latest()? {
+            worker.on_snapshot(&WeightSnapshot {
+                model: Model::Policy,
+                version: v.version(),
+                weights: v.weights().to_vec(),
+            })?;
+            got_policy = true;
+        }
+        if let Some(v) = selector.receive_latest()? {
+            worker.on_snapshot(&WeightSnapshot {
+                model: Model::Selector,
+                version: v.version(),
+                weights: v.weights().to_vec(),
+            })?;
+        }
+        Ok(got_policy)
+    };
+    // Start once the learner's weights are in (every worker acts with the learner's network)
+    // and both consumers listen (a trajectory published to nobody would be lost).
+    let mut have_policy = false;
+    while !(have_policy && trajectories.consumers() >= 2) && !rt.should_stop() {
+        waiter.wait(
+            &[&policy as &dyn WakeSource],
+            Duration::from_millis(50).min(rt.until_next_beat().max(Duration::from_millis(1))),
+        )?;
+        have_policy |= load_latest(&mut worker)?;
+        rt.beat()?;
+    }
+    while !rt.should_stop() {
+        load_latest(&mut worker)?;
+        if index == 0 && worker.episodes % eval_every == 0 {
+            evaluate(&mut worker, config, rt)?;
+        }
+        let random_phase = worker.episodes < config.rollout.random_episodes as u64;
+        // Bounded ratio: wait while the learner lags more than one episode behind.
+        if p.updates_per_step > 0.0 && !random_phase {
+            let owed =
+                p.updates_per_step * (steps_after_random * workers - config.rollout.horizon as f64);
+            if (worker.versions().0 as f64) < owed {
+                rt.set(
+                    "queue_waiting_for_learner",
+                    owed - worker.versions().0 as f64,
+                );
+                waiter.wait(&[&policy as &dyn WakeSource], rt.until_next_beat())?;
+                rt.beat()?;
+                continue;
+            }
+        }
+        let t = worker.explore_episode();
+        trajectories.publish(&t)?;
+        if !random_phase {
+            steps_after_random += t.len() as f64;
+        }
+        rt.add(keys::ENV_STEPS, t.len() as u64);
+        rt.add(keys::EPISODES, 1);
+        let (pv, sv) = worker.versions();
+        rt.set("policy_version", pv as f64);
+        rt.set("selector_version", sv as f64);
+        let stats = trajectories.stats();
+        rt.set_counter("sent_trajectories", stats.sent);
+        rt.set_counter("waited_sends", stats.waited);
+        rt.set_counter("dropped_trajectories", stats.undelivered);
+        rt.beat()?;
+    }
+    rt.beat_now()
+}
+
+fn evaluate(worker: &mut RolloutWorker, config: &RunConfig, rt: &mut ActorRuntime) -> Result<()> {
+    let (mut success, mut distance) = (0.0f64, 0.0f64);
+    for _ in 0..config.eval.episodes {
+        let t = worker.eval_episode();
+        success += worker.env().success(t.final_state(), &t.commanded_goal) as f64;
+        distance += worker
+            .env()
+            .oracle_distance(t.final_state(), &t.commanded_goal) as f64;
+    }
+    let n = config.eval.episodes as f64;
+    rt.set(keys::EVAL_SUCCESS, success / n);
+    rt.set(keys::EVAL_DISTANCE, distance / n);
+    rt.add(keys::EVALS, 1);
+    rt.beat_now()
+}
+
+pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -> Result<()> {
+    let before = previous_status(run_dir, "selector");
+    let incarnation = before.counters.get("incarnation").map_or(0, |n| n + 1);
+    rt.set_counter("incarnation", incarnation);
+    let (obs_dim, _, _, final_goal) = discrete_actions(config)?;
+    let seed = role_seed(config.seed, 2, incarnation);
+    let guard = huge_learn::init_torch(seed, config.runtime.torch_threads);
+    let mut selector = SelectorActor::new(config, obs_dim, final_goal, seed)?;
+    drop(guard);
+    let checkpoint = run_dir.join("checkpoints").join("selector.safetensors");
+    if checkpoint.exists() {
+        selector.load_checkpoint(&checkpoint)?;
+    }
+    let mut rounds = before.counters.get("rounds").copied().unwrap_or(0);
+    let mut labels = before.counters.get(keys::LABELS).copied().unwrap_or(0);
+    let node = RunNode::join(&run_id(run_dir)?, "selector")?;
+    let trajectories = node.trajectory_subscriber()?;
+    let label_in = node.label_subscriber()?;
+    let queries = node.query_publisher()?;
+    let first = selector.snapshot();
+    let weights = node.weight_publisher(Model::Selector, first.weights.len())?;
+    weights.publish_weights(rounds, &first.weights)?;
+    let waiter = Waiter::new()?;
+    let uses_selector = config.run.algorithm == Algorithm::Huge;
+    let timeout = Duration::from_secs_f64(config.pipeline.query_timeout_s);
+    let (mut explore_episodes, mut next_round_at) =
+        (0u64, (config.rollout.random_episodes + 1) as u64);
+    let mut round: Option<(Instant, Vec<u64>)> = None;
+    while !rt.should_stop() {
+        waiter.wait(
+            &[&trajectories as &dyn WakeSource, &label_in],
+            rt.until_next_beat(),
+        )?;
+        while let Some(view) = trajectories.receive()? {
+            let t = view.to_owned();
+            drop(view);
+            if t.kind != EpisodeKind::Eval {
+                explore_episodes += 1;
+            }
+            selector.on_trajectory(&t);
+        }
+        while let Some(label) = label_in.receive()? {
+            let before = selector.counts.answered();
+            selector.on_label(&label);
+            labels += selector.counts.answered() - before;
+            if let Some((_, ids)) = &mut round {
+                ids.retain(|id| *id != label.query_id);
+            }
+        }
+        // A new round of queries every `labels.every_episodes` episodes, one round at a time.
+        if uses_selector && round.is_none() && explore_episodes >= next_round_at {
+            let asked = selector.make_queries(config.labels.per_round);
+            let mut ids = Vec::with_capacity(asked.len());
+            for q in &asked {
+                match queries.publish(q) {
+                    Ok(()) => ids.push(q.id),
+                    // A full labeller: the query is not asked; count it as timed out at once.
+                    Err(huge_ipc::IpcError::ConsumerFull { .. }) => selector.on_label(&Label {
+                        query_id: q.id,
+                        answer: Answer::TimedOut,
+                    }),
+                    Err(e) => return Err(e.into()),
+                }
+            }
+            rt.add("queries", ids.len() as u64);
+            round = Some((Instant::now(), ids));
+            next_round_at = explore_episodes + config.labels.every_episodes as u64;
+        }
+        // The round ends when every query is answered or the rest expired.
+        if let Some((asked_at, ids)) = &round {
+            if ids.is_empty() || asked_at.elapsed() >= timeout {
+                for id in ids.clone() {
+                    selector.on_label(&Label {
+                        query_id: id,
+                        answer: Answer::TimedOut,
+                    });
+                }
+                round = None;
+                let stats = selector.train_round();
+                if !stats.loss.is_nan() {
+                    rounds += 1;
+                    weights.publish(&WeightSnapshot {
+                        version: rounds,
+                        ..selector.snapshot()
+                    })?;
+                    selector.save_checkpoint(&checkpoint)?;
+                }
+                if let Some(acc) = stats.validation_accuracy {
+                    rt.set("validation_accuracy", acc as f64);
+                }
+            }
+        }
+        weights.offer_to_late_joiners()?;
+        rt.set_counter(keys::LABELS, labels);
+        rt.set_counter("rounds", rounds);
+        rt.set_counter("timed_out", selector.counts.timed_out);
+        rt.set("queue_pending_queries", selector.pending_queries() as f64);
+        rt.set("selector_version", rounds as f64);
+        rt.beat()?;
+    }
+    rt.beat_now()
+}
+
+pub fn run_labeller(
+    config: &RunConfig,
+    run_dir: &Path,
+    name: &str,
+    seed: u64,
+    rt: &mut ActorRuntime,
+) -> Result<()> {
+    let settings = SyntheticSettings {
+        noise_std: config.labels.noise_std,
+        min_difference: config.labels.min_difference,
+    };
+    let mut labeller = SyntheticLabeller::new(config.env.build(), settings, seed);
+    let node = RunNode::join(&run_id(run_dir)?, name)?;
+    let queries = node.query_subscriber()?;
+    let labels = node.label_publisher()?;
+    let waiter = Waiter::new()?;
+    while !rt.should_stop() {
+        waiter.wait(&[&queries as &dyn WakeSource], rt.until_next_beat())?;
+        while let Some(query) = queries.receive()? {
+            labels.publish(&labeller.answer(&query))?;
+            rt.add(keys::LABELS, 1);
+        }
+        rt.beat()?;
+    }
+    rt.beat_now()
+}

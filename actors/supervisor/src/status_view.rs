@@ -1,0 +1,114 @@
+//! `huge status runs/NAME`: the live actors, their rates, versions and restarts.
+
+use crate::status::{
+    now_unix, rate, read_actor_statuses, read_json, status_dir, ActorStatus, SupervisorStatus,
+};
+use anyhow::Result;
+use std::fmt::Write;
+use std::path::Path;
+use std::time::Duration;
+
+/// Reads the status files twice, `interval` apart, and renders one line per actor.
+pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
+    let before = read_actor_statuses(run_dir);
+    std::thread::sleep(interval);
+    let after = read_actor_statuses(run_dir);
+    let supervisor: Option<SupervisorStatus> =
+        read_json(&status_dir(run_dir).join("supervisor.json")).ok();
+    if after.is_empty() {
+        anyhow::bail!(
+            "{} has no actor status files: is it a multi-process run directory?",
+            run_dir.display()
+        );
+    }
+    let mut out = String::new();
+    if let Some(s) = &supervisor {
+        let age = now_unix() - s.heartbeat_unix;
+        let _ = writeln!(
+            out,
+            "supervisor pid {} ({})",
+            s.pid,
+            if age < 5.0 {
+                "alive".to_owned()
+            } else {
+                format!("silent for {age:.0} s")
+            }
+        );
+    }
+    let _ = writeln!(
+        out,
+        "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8}",
+        "actor",
+        "pid",
+        "state",
+        "steps/s",
+        "updates/s",
+        "labels/s",
+        "policy",
+        "restarts",
+        "dropped"
+    );
+    let policy_now = after
+        .values()
+        .filter_map(|s| s.values.get("policy_version"))
+        .fold(0.0f64, |a, b| a.max(*b));
+    for (name, now) in &after {
+        let then = before.get(name).unwrap_or(now);
+        let fmt_rate = |key: &str| {
+            rate(then, now, key)
+                .map(|r| format!("{r:.1}"))
+                .unwrap_or_else(|| "-".into())
+        };
+        let (state, restarts) = supervisor
+            .as_ref()
+            .and_then(|s| s.actors.iter().find(|a| &a.name == name))
+            .map(|a| (a.state.clone(), a.restarts.to_string()))
+            .unwrap_or_else(|| {
+                (
+                    if now_unix() - now.heartbeat_unix < 5.0 {
+                        "alive".into()
+                    } else {
+                        "silent".into()
+                    },
+                    "-".into(),
+                )
+            });
+        let lag = now
+            .values
+            .get("policy_version")
+            .map(|v| format!("lag {:.0}", policy_now - v))
+            .unwrap_or_else(|| "-".into());
+        let dropped: u64 = now
+            .counters
+            .iter()
+            .filter(|(k, _)| k.starts_with("dropped"))
+            .map(|(_, v)| *v)
+            .sum();
+        let _ = writeln!(
+            out,
+            "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8}",
+            name,
+            now.pid,
+            state,
+            fmt_rate("env_steps"),
+            fmt_rate("updates"),
+            fmt_rate("labels"),
+            lag,
+            restarts,
+            dropped
+        );
+    }
+    let queues: Vec<String> = after.values().flat_map(queue_depths).collect();
+    if !queues.is_empty() {
+        let _ = writeln!(out, "queues: {}", queues.join(", "));
+    }
+    Ok(out)
+}
+
+fn queue_depths(s: &ActorStatus) -> Vec<String> {
+    s.values
+        .iter()
+        .filter(|(k, _)| k.starts_with("queue_"))
+        .map(|(k, v)| format!("{} {}={v:.0}", s.name, &k[6..]))
+        .collect()
+}

@@ -1,0 +1,75 @@
+//! Typed zero-copy ports over iceoryx2 0.10 for the messages HUGE's roles exchange between
+//! processes (see `huge_protocol` for the messages and ARCHITECTURE.md for the roles).
+//!
+//! ```text
+//! rollout --trajectories--> learner, selector trainer
+//! learner --weights/policy--> rollout        selector trainer --weights/selector--> rollout
+//! selector trainer --queries--> labeller --labels--> selector trainer
+//! ```
+//!
+//! # Shape
+//! - A run is a namespace ([`RunId`]): its services are `huge/<run>/<topic>` and its iceoryx2
+//!   files are named `huge_<run>_...`, so runs on one machine never meet and a run's leftovers
+//!   can be found ([`leftover_files`]) and removed ([`cleanup_stale`]).
+//! - A process joins a run once ([`RunNode::join`]) and makes its ports from that node.
+//! - Each topic is a publish-subscribe service whose samples are laid out by [`wire`]
+//!   (`#[repr(C)]` headers and `f32` slices: no serialization), plus an event service of the
+//!   same name that publishers notify once per message. Consumers block in a [`Waiter`] until a
+//!   notification or a timeout; nobody polls.
+//! - Trajectories and weights are received as views of the shared memory
+//!   ([`TrajectoryView`], [`WeightView`]); sending copies once into the loaned sample.
+//!
+//! # Back-pressure, per topic ([`Topic::delivery`])
+//! | topic | queue per consumer | when full |
+//! |---|---|---|
+//! | trajectories | 16 | the publisher waits ([`Delivery::BlockPublisher`]), at most `max_block` (30 s), then [`IpcError::DeliveryTimedOut`] |
+//! | weights/policy, weights/selector | 1 | the newest replaces the unread one ([`Delivery::NewestWins`]) |
+//! | queries | 64 | refused at once with [`IpcError::ConsumerFull`] ([`Delivery::RefuseWhenFull`]) |
+//! | labels | 256 | the publisher waits, as for trajectories |
+//!
+//! Nothing is dropped silently: waits and failed deliveries are counted per publisher
+//! ([`SendStats`]). iceoryx2's own default (safe overflow) would drop the oldest unread sample
+//! without a word; only weights use it, on purpose. While blocked, iceoryx2 first yields the CPU
+//! about 10 000 times, then sleeps in steps growing to 10 ms: a publisher blocked for long
+//! costs little CPU but may notice free room up to 10 ms late.
+//!
+//! A message published while no consumer is connected reaches nobody (publish-subscribe has no
+//! memory, except the last weight snapshot): start consumers first, or wait for
+//! `consumers() > 0`.
+//!
+//! # Mismatched peers
+//! Every service carries the attribute `huge.protocol_version`; a process of another version
+//! cannot open it ([`IpcError::IncompatiblePeer`], naming the topic), nor can one whose message
+//! types differ in name, size or alignment (iceoryx2 checks). Every message carries the version
+//! too and is refused on receipt if it differs ([`IpcError::ProtocolMismatch`]); a header that
+//! disagrees with its payload is refused as [`IpcError::Malformed`]. Refusals are counted
+//! ([`ReceiveStats`]) and do not stop the stream.
+//!
+//! # Threads
+//! iceoryx2's `ipc::Service` ports are not `Send`, and neither are this crate's ports, views,
+//! [`RunNode`] and [`Waiter`]. Keep all of a process's ports on one thread; a second thread that
+//! needs ports joins the run with its own `RunNode`.
+//!
+//! # Crashes
+//! A killed process leaves its resources behind until a process of the same run creates a node
+//! (iceoryx2 then removes dead nodes' resources) or calls [`cleanup_stale`]. A blocked publisher
+//! whose consumer was killed waits until `max_block` passes (the dead consumer still counts as
+//! connected until cleanup).
+
+mod cleanup;
+mod error;
+mod port;
+mod queries;
+mod run;
+mod trajectories;
+mod waiter;
+mod weights;
+pub mod wire;
+
+pub use cleanup::{cleanup_stale, leftover_files, CleanupReport};
+pub use error::IpcError;
+pub use queries::{LabelPublisher, LabelSubscriber, QueryPublisher, QuerySubscriber};
+pub use run::{Delivery, ReceiveStats, RunId, RunNode, SendStats, Topic, DEFAULT_MAX_BLOCK};
+pub use trajectories::{TrajectoryPublisher, TrajectorySubscriber, TrajectoryView};
+pub use waiter::{Waiter, Wake, WakeSource, MAX_WAKE_SOURCES};
+pub use weights::{WeightPublisher, WeightSubscriber, WeightView};

@@ -1,0 +1,368 @@
+//! Plumbing shared by all typed ports: opening a topic's two services with the topic's settings,
+//! the back-pressure handler with its counters, and sending + notifying.
+
+use std::cell::Cell;
+use std::fmt::Debug;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::port::{BackpressureAction, BackpressureInfo, ReceiveError, SendError};
+use iceoryx2::prelude::*;
+use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::builder::publish_subscribe::{
+    Builder as PubSubBuilder, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::event::PortFactory as EventService;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
+
+use crate::error::IpcError;
+use crate::run::{
+    Delivery, ReceiveStats, RunNode, SendStats, Topic, TopicSettings, MAX_NODES_PER_TOPIC,
+};
+
+/// The service attribute that carries the protocol version; iceoryx2 refuses to open a service
+/// whose creator defined another value.
+const PROTOCOL_ATTRIBUTE: &str = "huge.protocol_version";
+
+/// Enough for the most ports of any topic (16 trajectory publishers, 16 weight subscribers).
+const MAX_EVENT_PORTS: usize = 16;
+
+/// A topic as one process sees it: its full name (for errors) and its iceoryx2 service name.
+pub(crate) struct TopicName {
+    pub full: String,
+    pub service: ServiceName,
+}
+
+impl TopicName {
+    pub fn of(node: &RunNode, topic: Topic) -> Result<Self, IpcError> {
+        let full = topic.service_name(node.run_id());
+        let service = ServiceName::new(&full)
+            .map_err(|e| IpcError::transport(&full, "naming the service", e))?;
+        Ok(TopicName { full, service })
+    }
+}
+
+/// Applies a topic's settings to a publish-subscribe builder.
+pub(crate) fn configure<P, H>(
+    builder: PubSubBuilder<P, H, ipc::Service>,
+    settings: TopicSettings,
+) -> PubSubBuilder<P, H, ipc::Service>
+where
+    P: Debug + IceoryxSend + ?Sized,
+    H: Debug + ZeroCopySend,
+{
+    builder
+        .max_publishers(settings.max_publishers)
+        .max_subscribers(settings.max_subscribers)
+        .max_nodes(MAX_NODES_PER_TOPIC)
+        .subscriber_max_buffer_size(settings.subscriber_buffer)
+        .subscriber_max_borrowed_samples(settings.subscriber_borrowed)
+        .history_size(settings.history)
+        // iceoryx2's default (true) silently drops the oldest unread sample: only weights want that.
+        .enable_safe_overflow(settings.delivery == Delivery::NewestWins)
+}
+
+/// Requires (when opening) or defines (when creating) our protocol version on a service.
+pub(crate) fn protocol_attribute(
+    topic: &TopicName,
+    protocol_version: u32,
+) -> Result<AttributeVerifier, IpcError> {
+    let fail = |e: &dyn Debug| IpcError::transport(&topic.full, "defining attributes", e);
+    let key = PROTOCOL_ATTRIBUTE.try_into().map_err(|e| fail(&e))?;
+    let value = protocol_version
+        .to_string()
+        .as_str()
+        .try_into()
+        .map_err(|e| fail(&e))?;
+    AttributeVerifier::new()
+        .require(&key, &value)
+        .map_err(|e| fail(&e))
+}
+
+/// Turns iceoryx2's refusal to open a service into an error that says what differs.
+pub(crate) fn open_error(
+    topic: &TopicName,
+    protocol_version: u32,
+    e: PublishSubscribeOpenOrCreateError,
+) -> IpcError {
+    use PublishSubscribeOpenError as Open;
+    let incompatible = |detail: String| IpcError::IncompatiblePeer {
+        topic: topic.full.clone(),
+        detail,
+        expected: protocol_version,
+    };
+    match e {
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(open) => match open {
+            Open::IncompatibleAttributes => {
+                incompatible("it was created for another protocol version".into())
+            }
+            Open::IncompatibleTypes => {
+                incompatible("its message types differ in name, size or alignment".into())
+            }
+            Open::IncompatibleOverflowBehavior
+            | Open::DoesNotSupportRequestedMinBufferSize
+            | Open::DoesNotSupportRequestedMinHistorySize
+            | Open::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+            | Open::DoesNotSupportRequestedAmountOfPublishers
+            | Open::DoesNotSupportRequestedAmountOfSubscribers
+            | Open::DoesNotSupportRequestedAmountOfNodes => {
+                incompatible(format!("its settings differ from ours ({open:?})"))
+            }
+            other => IpcError::transport(&topic.full, "opening the service", other),
+        },
+        other => IpcError::transport(&topic.full, "opening the service", other),
+    }
+}
+
+/// The event service ("a message is ready") that goes with a topic.
+pub(crate) fn open_events(
+    node: &RunNode,
+    topic: &TopicName,
+) -> Result<EventService<ipc::Service>, IpcError> {
+    node.node()
+        .service_builder(&topic.service)
+        .event()
+        .max_listeners(MAX_EVENT_PORTS)
+        .max_notifiers(MAX_EVENT_PORTS)
+        .max_nodes(MAX_NODES_PER_TOPIC)
+        .open_or_create()
+        .map_err(|e| IpcError::transport(&topic.full, "opening the event service", e))
+}
+
+pub(crate) fn create_listener(
+    events: &EventService<ipc::Service>,
+    topic: &TopicName,
+) -> Result<Listener<ipc::Service>, IpcError> {
+    events
+        .listener_builder()
+        .create()
+        .map_err(|e| IpcError::transport(&topic.full, "creating the listener", e))
+}
+
+/// Counters shared with the back-pressure handler, which iceoryx2 requires to be `Send`.
+#[derive(Default)]
+pub(crate) struct SendCounters {
+    sent: AtomicU64,
+    /// Incremented by the handler each time a delivery first finds a full queue.
+    full_queue_encounters: AtomicU64,
+    waited: AtomicU64,
+    undelivered: AtomicU64,
+}
+
+impl SendCounters {
+    pub fn stats(&self) -> SendStats {
+        SendStats {
+            sent: self.sent.load(Ordering::Relaxed),
+            waited: self.waited.load(Ordering::Relaxed),
+            undelivered: self.undelivered.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// The sending half of a topic: the publisher, the notifier that wakes consumers, the policy.
+pub(crate) struct Outbox<
+    P: Debug + IceoryxSend + ?Sized + 'static,
+    H: Debug + ZeroCopySend + 'static,
+> {
+    pub topic: TopicName,
+    pub publisher: Publisher<ipc::Service, P, H>,
+    notifier: Notifier<ipc::Service>,
+    delivery: Delivery,
+    max_block: Duration,
+    counters: Arc<SendCounters>,
+    service: PubSubService<ipc::Service, P, H>,
+    // Kept so that the event service outlives the notifier made from it.
+    _events: EventService<ipc::Service>,
+}
+
+/// The back-pressure handler iceoryx2 calls while a consumer's queue is full.
+pub(crate) type BackpressureHandler = Box<dyn Fn(&BackpressureInfo) -> BackpressureAction + Send>;
+
+impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'static> Outbox<P, H> {
+    /// Builds the publisher with `make_publisher` (given the back-pressure strategy and handler
+    /// that implement `delivery`) and the topic's notifier.
+    pub fn new(
+        node: &RunNode,
+        topic: TopicName,
+        service: PubSubService<ipc::Service, P, H>,
+        delivery: Delivery,
+        make_publisher: impl FnOnce(
+            &PubSubService<ipc::Service, P, H>,
+            BackpressureStrategy,
+            BackpressureHandler,
+        ) -> Result<Publisher<ipc::Service, P, H>, IpcError>,
+    ) -> Result<Self, IpcError> {
+        let counters = Arc::new(SendCounters::default());
+        let max_block = node.max_block();
+        let handler_counters = Arc::clone(&counters);
+        let handler = move |info: &BackpressureInfo| {
+            if info.retries == 0 {
+                handler_counters
+                    .full_queue_encounters
+                    .fetch_add(1, Ordering::Relaxed);
+            }
+            match delivery {
+                Delivery::BlockPublisher if info.elapsed_time < max_block => {
+                    BackpressureAction::Retry
+                }
+                _ => BackpressureAction::DiscardDataAndFail,
+            }
+        };
+        let strategy = match delivery {
+            Delivery::BlockPublisher => BackpressureStrategy::RetryUntilDelivered,
+            Delivery::RefuseWhenFull | Delivery::NewestWins => BackpressureStrategy::DiscardData,
+        };
+        let publisher = make_publisher(&service, strategy, Box::new(handler))?;
+        let events = open_events(node, &topic)?;
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(|e| IpcError::transport(&topic.full, "creating the notifier", e))?;
+        Ok(Outbox {
+            topic,
+            publisher,
+            notifier,
+            delivery,
+            max_block,
+            counters,
+            service,
+            _events: events,
+        })
+    }
+
+    pub fn stats(&self) -> SendStats {
+        self.counters.stats()
+    }
+
+    /// Sends a written sample and wakes the consumers. Fails, after counting, if some consumer
+    /// did not get it; the consumers that did are still woken.
+    pub fn send(&self, sample: SampleMut<ipc::Service, P, H>) -> Result<(), IpcError> {
+        let encounters_before = self.counters.full_queue_encounters.load(Ordering::Relaxed);
+        let result = sample.send();
+        if self.counters.full_queue_encounters.load(Ordering::Relaxed) != encounters_before {
+            self.counters.waited.fetch_add(1, Ordering::Relaxed);
+        }
+        let outcome = match result {
+            Ok(_) => {
+                self.counters.sent.fetch_add(1, Ordering::Relaxed);
+                Ok(())
+            }
+            Err(SendError::UnableToDeliver) => {
+                self.counters.undelivered.fetch_add(1, Ordering::Relaxed);
+                Err(match self.delivery {
+                    Delivery::BlockPublisher => IpcError::DeliveryTimedOut {
+                        topic: self.topic.full.clone(),
+                        waited: self.max_block,
+                    },
+                    _ => IpcError::ConsumerFull {
+                        topic: self.topic.full.clone(),
+                    },
+                })
+            }
+            Err(e) => {
+                self.counters.undelivered.fetch_add(1, Ordering::Relaxed);
+                Err(IpcError::transport(&self.topic.full, "sending", e))
+            }
+        };
+        self.wake_consumers()?;
+        outcome
+    }
+
+    pub fn wake_consumers(&self) -> Result<(), IpcError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| IpcError::transport(&self.topic.full, "notifying", e))
+    }
+
+    pub fn service(&self) -> &PubSubService<ipc::Service, P, H> {
+        &self.service
+    }
+
+    /// Consumers (subscribers) connected to the topic right now, in any process.
+    pub fn consumers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+}
+
+/// The receiving half of a topic: the subscriber, the listener a [`crate::Waiter`] waits on, and
+/// the counters.
+pub(crate) struct Inbox<
+    P: Debug + IceoryxSend + ?Sized + 'static,
+    H: Debug + ZeroCopySend + 'static,
+> {
+    pub topic: TopicName,
+    pub subscriber: Subscriber<ipc::Service, P, H>,
+    pub listener: Listener<ipc::Service>,
+    pub protocol_version: u32,
+    stats: Cell<ReceiveStats>,
+    // Kept so that the services outlive the ports made from them.
+    _service: PubSubService<ipc::Service, P, H>,
+    _events: EventService<ipc::Service>,
+}
+
+impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'static> Inbox<P, H> {
+    pub fn new(
+        node: &RunNode,
+        topic: TopicName,
+        service: PubSubService<ipc::Service, P, H>,
+        make_subscriber: impl FnOnce(
+            &PubSubService<ipc::Service, P, H>,
+        )
+            -> Result<Subscriber<ipc::Service, P, H>, SubscriberCreateError>,
+    ) -> Result<Self, IpcError> {
+        let subscriber = make_subscriber(&service)
+            .map_err(|e| IpcError::transport(&topic.full, "creating the subscriber", e))?;
+        let events = open_events(node, &topic)?;
+        let listener = create_listener(&events, &topic)?;
+        Ok(Inbox {
+            topic,
+            subscriber,
+            listener,
+            protocol_version: node.protocol_version(),
+            stats: Cell::new(ReceiveStats::default()),
+            _service: service,
+            _events: events,
+        })
+    }
+
+    pub fn stats(&self) -> ReceiveStats {
+        self.stats.get()
+    }
+
+    pub fn count_received(&self) {
+        let mut s = self.stats.get();
+        s.received += 1;
+        self.stats.set(s);
+    }
+
+    /// Counts a refused message and returns the error that says why.
+    pub fn refuse(&self, error: IpcError) -> IpcError {
+        let mut s = self.stats.get();
+        s.refused += 1;
+        self.stats.set(s);
+        error
+    }
+
+    /// Checks a message's protocol version against ours.
+    pub fn check_protocol(&self, found: u32) -> Result<(), IpcError> {
+        if found == self.protocol_version {
+            Ok(())
+        } else {
+            Err(self.refuse(IpcError::ProtocolMismatch {
+                topic: self.topic.full.clone(),
+                found,
+                expected: self.protocol_version,
+            }))
+        }
+    }
+
+    pub fn receive_error(&self, e: ReceiveError) -> IpcError {
+        IpcError::transport(&self.topic.full, "receiving", e)
+    }
+}

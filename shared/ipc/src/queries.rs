@@ -1,0 +1,234 @@
+//! Queries (selector trainer -> labeller) and labels (labeller -> selector trainer): small
+//! fixed-size messages, copied out on receipt.
+//!
+//! Back-pressure:
+//! - queries: [`Delivery::RefuseWhenFull`](crate::Delivery::RefuseWhenFull). A labeller (maybe
+//!   a person) queues up to 64 unanswered queries; beyond that `publish` fails at once with
+//!   [`IpcError::ConsumerFull`], and the selector trainer keeps training and asks again later.
+//! - labels: [`Delivery::BlockPublisher`](crate::Delivery::BlockPublisher). Labels are the
+//!   expensive data: up to 256 wait for the selector trainer, then the labeller waits.
+//!
+//! Each query goes to every connected labeller (publish-subscribe): run one labeller per run,
+//! or let the selector trainer keep the first answer per query id.
+
+use huge_protocol::{Label, Query};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+
+use crate::error::IpcError;
+use crate::port::{configure, open_error, protocol_attribute, Inbox, Outbox, TopicName};
+use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
+use crate::waiter::{sealed, WakeSource};
+use crate::wire::{LabelMessage, QueryMessage};
+
+type FixedService<M> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>;
+
+fn open_service<M: std::fmt::Debug + ZeroCopySend>(
+    node: &RunNode,
+    topic_kind: Topic,
+) -> Result<(TopicName, FixedService<M>), IpcError> {
+    let topic = TopicName::of(node, topic_kind)?;
+    let attributes = protocol_attribute(&topic, node.protocol_version())?;
+    let builder = node
+        .node()
+        .service_builder(&topic.service)
+        .publish_subscribe::<M>();
+    let service = configure(builder, topic_kind.settings())
+        .open_or_create_with_attributes(&attributes)
+        .map_err(|e| open_error(&topic, node.protocol_version(), e))?;
+    Ok((topic, service))
+}
+
+fn outbox<M: std::fmt::Debug + ZeroCopySend>(
+    node: &RunNode,
+    topic_kind: Topic,
+) -> Result<Outbox<M, ()>, IpcError> {
+    let (topic, service) = open_service::<M>(node, topic_kind)?;
+    let full = topic.full.clone();
+    Outbox::new(
+        node,
+        topic,
+        service,
+        topic_kind.delivery(),
+        |service, strategy, handler| {
+            service
+                .publisher_builder()
+                .backpressure_strategy(strategy)
+                .set_backpressure_handler(handler)
+                .create()
+                .map_err(|e| IpcError::transport(&full, "creating the publisher", e))
+        },
+    )
+}
+
+fn inbox<M: std::fmt::Debug + ZeroCopySend>(
+    node: &RunNode,
+    topic_kind: Topic,
+) -> Result<Inbox<M, ()>, IpcError> {
+    let (topic, service) = open_service::<M>(node, topic_kind)?;
+    Inbox::new(node, topic, service, |service| {
+        service.subscriber_builder().create()
+    })
+}
+
+fn send<M: std::fmt::Debug + ZeroCopySend>(
+    outbox: &Outbox<M, ()>,
+    message: M,
+) -> Result<(), IpcError> {
+    let sample = outbox
+        .publisher
+        .loan_uninit()
+        .map_err(|e| IpcError::transport(&outbox.topic.full, "loaning a sample", e))?;
+    outbox.send(sample.write_payload(message))
+}
+
+/// Sends comparison queries to the labeller(s).
+pub struct QueryPublisher {
+    outbox: Outbox<QueryMessage, ()>,
+    protocol_version: u32,
+}
+
+impl QueryPublisher {
+    pub(crate) fn create(node: &RunNode) -> Result<Self, IpcError> {
+        Ok(QueryPublisher {
+            outbox: outbox(node, Topic::Queries)?,
+            protocol_version: node.protocol_version(),
+        })
+    }
+
+    /// Sends `query` (goal and states of at most [`crate::wire::MAX_QUERY_DIM`] floats). Fails
+    /// at once with [`IpcError::ConsumerFull`] if a labeller already has 64 unanswered.
+    pub fn publish(&self, query: &Query) -> Result<(), IpcError> {
+        let message = QueryMessage::encode(query, self.protocol_version)
+            .map_err(|reason| IpcError::unsendable(&self.outbox.topic.full, reason))?;
+        send(&self.outbox, message)
+    }
+
+    pub fn consumers(&self) -> usize {
+        self.outbox.consumers()
+    }
+
+    pub fn stats(&self) -> SendStats {
+        self.outbox.stats()
+    }
+}
+
+/// Receives queries (a labeller).
+pub struct QuerySubscriber {
+    inbox: Inbox<QueryMessage, ()>,
+}
+
+impl QuerySubscriber {
+    pub(crate) fn create(node: &RunNode) -> Result<Self, IpcError> {
+        Ok(QuerySubscriber {
+            inbox: inbox(node, Topic::Queries)?,
+        })
+    }
+
+    /// The next query, if one is waiting; a refused message is an error naming the topic.
+    pub fn receive(&self) -> Result<Option<Query>, IpcError> {
+        let inbox = &self.inbox;
+        let Some(sample) = inbox
+            .subscriber
+            .receive()
+            .map_err(|e| inbox.receive_error(e))?
+        else {
+            return Ok(None);
+        };
+        let message = sample.payload();
+        inbox.check_protocol(message.protocol_version)?;
+        let query = message
+            .decode()
+            .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+        inbox.count_received();
+        Ok(Some(query))
+    }
+
+    pub fn stats(&self) -> ReceiveStats {
+        self.inbox.stats()
+    }
+}
+
+impl sealed::Sealed for QuerySubscriber {}
+
+impl WakeSource for QuerySubscriber {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.inbox.listener
+    }
+}
+
+/// Sends labels back to the selector trainer.
+pub struct LabelPublisher {
+    outbox: Outbox<LabelMessage, ()>,
+    protocol_version: u32,
+}
+
+impl LabelPublisher {
+    pub(crate) fn create(node: &RunNode) -> Result<Self, IpcError> {
+        Ok(LabelPublisher {
+            outbox: outbox(node, Topic::Labels)?,
+            protocol_version: node.protocol_version(),
+        })
+    }
+
+    /// Sends `label`; waits while the selector trainer's queue (256) is full.
+    pub fn publish(&self, label: &Label) -> Result<(), IpcError> {
+        send(
+            &self.outbox,
+            LabelMessage::encode(label, self.protocol_version),
+        )
+    }
+
+    pub fn consumers(&self) -> usize {
+        self.outbox.consumers()
+    }
+
+    pub fn stats(&self) -> SendStats {
+        self.outbox.stats()
+    }
+}
+
+/// Receives labels (the selector trainer).
+pub struct LabelSubscriber {
+    inbox: Inbox<LabelMessage, ()>,
+}
+
+impl LabelSubscriber {
+    pub(crate) fn create(node: &RunNode) -> Result<Self, IpcError> {
+        Ok(LabelSubscriber {
+            inbox: inbox(node, Topic::Labels)?,
+        })
+    }
+
+    /// The next label, if one is waiting; a refused message is an error naming the topic.
+    pub fn receive(&self) -> Result<Option<Label>, IpcError> {
+        let inbox = &self.inbox;
+        let Some(sample) = inbox
+            .subscriber
+            .receive()
+            .map_err(|e| inbox.receive_error(e))?
+        else {
+            return Ok(None);
+        };
+        let message = sample.payload();
+        inbox.check_protocol(message.protocol_version)?;
+        let label = message
+            .decode()
+            .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+        inbox.count_received();
+        Ok(Some(label))
+    }
+
+    pub fn stats(&self) -> ReceiveStats {
+        self.inbox.stats()
+    }
+}
+
+impl sealed::Sealed for LabelSubscriber {}
+
+impl WakeSource for LabelSubscriber {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.inbox.listener
+    }
+}

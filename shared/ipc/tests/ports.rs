@@ -1,0 +1,255 @@
+//! Ports within one process: policies and refusals that need no second process to show.
+
+use std::time::{Duration, Instant};
+
+use huge_ipc::{cleanup_stale, leftover_files, IpcError, RunId, RunNode, Waiter};
+use huge_protocol::{
+    Answer, EpisodeKind, Label, Model, Query, Trajectory, WeightSnapshot, PROTOCOL_VERSION,
+};
+
+fn run_for(test: &str) -> RunId {
+    RunId::new(&format!("{test}-{}", std::process::id())).unwrap()
+}
+
+/// Removes whatever a test's run left, when the test ends (declare it before the nodes).
+struct RunGuard(RunId);
+
+impl Drop for RunGuard {
+    fn drop(&mut self) {
+        let _ = cleanup_stale(&self.0);
+    }
+}
+
+fn small_trajectory(episode: u64) -> Trajectory {
+    let mut t = Trajectory::with_capacity(2, 1, 2, 3);
+    t.episode = episode;
+    t.kind = EpisodeKind::Eval;
+    t.commanded_goal = vec![9.0, 8.0];
+    t.states
+        .extend_from_slice(&[0.0, 0.0, 1.0, 0.0, 2.0, 0.0, 3.0, 0.0]);
+    t.actions.extend_from_slice(&[5.0, 6.0, 7.0]);
+    t
+}
+
+fn query(id: u64) -> Query {
+    Query {
+        id,
+        goal: vec![1.0, 2.0],
+        left: vec![0.5; 4],
+        right: vec![0.25; 4],
+        policy_version: 1,
+        selector_version: 2,
+    }
+}
+
+#[test]
+fn a_message_with_a_wrong_protocol_version_is_refused_with_an_error_naming_the_topic() {
+    let run = run_for("version");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "learner").unwrap();
+    let subscriber = node.trajectory_subscriber().unwrap();
+    let publisher = node.trajectory_publisher(64).unwrap();
+
+    publisher
+        .publish_claiming_protocol(&small_trajectory(1), PROTOCOL_VERSION + 1)
+        .unwrap();
+    publisher.publish(&small_trajectory(2)).unwrap();
+
+    let error = subscriber.receive().unwrap_err();
+    let message = error.to_string();
+    eprintln!("{message}");
+    assert!(
+        matches!(error, IpcError::ProtocolMismatch { found, .. } if found == PROTOCOL_VERSION + 1)
+    );
+    assert!(
+        message.contains(&format!("huge/{run}/trajectories")),
+        "{message}"
+    );
+    // The stream goes on with the next message.
+    assert_eq!(subscriber.receive().unwrap().unwrap().episode(), 2);
+    assert_eq!(subscriber.stats().refused, 1);
+    assert_eq!(subscriber.stats().received, 1);
+}
+
+#[test]
+fn a_peer_of_another_protocol_version_cannot_open_a_topic_and_is_told_which() {
+    let run = run_for("peer");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "learner").unwrap();
+    let _subscriber = node.trajectory_subscriber().unwrap();
+    let _weights = node.weight_subscriber(Model::Policy).unwrap();
+
+    let stranger =
+        RunNode::join_speaking_protocol(&run, "rollout-0", PROTOCOL_VERSION + 1).unwrap();
+    let error = stranger.trajectory_publisher(64).err().unwrap();
+    let message = error.to_string();
+    eprintln!("{message}");
+    assert!(
+        matches!(error, IpcError::IncompatiblePeer { .. }),
+        "{error:?}"
+    );
+    assert!(
+        message.contains(&format!("huge/{run}/trajectories")),
+        "{message}"
+    );
+    assert!(message.contains("protocol version"), "{message}");
+    assert!(stranger.weight_publisher(Model::Policy, 8).is_err());
+}
+
+#[test]
+fn a_blocked_publisher_gives_up_after_max_block_and_counts_it() {
+    let run = run_for("block");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "rollout-0")
+        .unwrap()
+        .with_max_block(Duration::from_millis(50));
+    let subscriber = node.trajectory_subscriber().unwrap();
+    let publisher = node.trajectory_publisher(64).unwrap();
+
+    // The consumer's queue holds 16; it never reads.
+    for episode in 0..16 {
+        publisher.publish(&small_trajectory(episode)).unwrap();
+    }
+    let started = Instant::now();
+    let error = publisher.publish(&small_trajectory(16)).unwrap_err();
+    let waited = started.elapsed();
+    eprintln!("{error} (after {waited:?})");
+    assert!(
+        matches!(error, IpcError::DeliveryTimedOut { .. }),
+        "{error:?}"
+    );
+    assert!(waited >= Duration::from_millis(50), "{waited:?}");
+    let stats = publisher.stats();
+    assert_eq!((stats.sent, stats.waited, stats.undelivered), (16, 1, 1));
+    // What was queued is intact and in order.
+    for episode in 0..16 {
+        assert_eq!(subscriber.receive().unwrap().unwrap().episode(), episode);
+    }
+    assert!(subscriber.receive().unwrap().is_none());
+}
+
+#[test]
+fn queries_beyond_sixty_four_unanswered_are_refused_at_once_and_labels_come_back() {
+    let run = run_for("queries");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "selector").unwrap();
+    let queries_in = node.query_subscriber().unwrap();
+    let queries_out = node.query_publisher().unwrap();
+    let labels_in = node.label_subscriber().unwrap();
+    let labels_out = node.label_publisher().unwrap();
+
+    for id in 0..64 {
+        queries_out.publish(&query(id)).unwrap();
+    }
+    let started = Instant::now();
+    let error = queries_out.publish(&query(64)).unwrap_err();
+    assert!(matches!(error, IpcError::ConsumerFull { .. }), "{error:?}");
+    assert!(started.elapsed() < Duration::from_millis(20));
+    assert_eq!(queries_out.stats().undelivered, 1);
+
+    let too_big = Query {
+        left: vec![0.0; 65],
+        right: vec![0.0; 65],
+        ..query(99)
+    };
+    assert!(matches!(
+        queries_out.publish(&too_big),
+        Err(IpcError::Unsendable { .. })
+    ));
+
+    let first = queries_in.receive().unwrap().unwrap();
+    assert_eq!(first, query(0));
+    labels_out
+        .publish(&Label {
+            query_id: first.id,
+            answer: Answer::Right,
+        })
+        .unwrap();
+    assert_eq!(
+        labels_in.receive().unwrap(),
+        Some(Label {
+            query_id: 0,
+            answer: Answer::Right
+        })
+    );
+}
+
+#[test]
+fn a_weight_reader_sees_only_the_newest_of_several_unread_snapshots() {
+    let run = run_for("newest");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "rollout-0").unwrap();
+    let reader = node.weight_subscriber(Model::Selector).unwrap();
+    let writer = node.weight_publisher(Model::Selector, 16).unwrap();
+    for version in 1..=5 {
+        writer
+            .publish(&WeightSnapshot {
+                model: Model::Selector,
+                version,
+                weights: vec![version as f32; 16],
+            })
+            .unwrap();
+    }
+    let wrong_model = WeightSnapshot {
+        model: Model::Policy,
+        version: 6,
+        weights: vec![0.0; 16],
+    };
+    assert!(writer.publish(&wrong_model).is_err());
+    let latest = reader.receive_latest().unwrap().unwrap();
+    assert_eq!(latest.version(), 5);
+    assert_eq!(latest.to_owned().weights, vec![5.0; 16]);
+    drop(latest);
+    assert!(reader.receive_latest().unwrap().is_none());
+    assert_eq!(writer.stats().waited, 0);
+}
+
+#[test]
+fn a_waiter_wakes_on_whichever_of_several_subscribers_is_notified_or_times_out() {
+    let run = run_for("waiter");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "selector").unwrap();
+    let trajectories = node.trajectory_subscriber().unwrap();
+    let labels = node.label_subscriber().unwrap();
+    let labels_out = node.label_publisher().unwrap();
+    let waiter = Waiter::new().unwrap();
+
+    let started = Instant::now();
+    let wake = waiter
+        .wait(&[&trajectories, &labels], Duration::from_millis(30))
+        .unwrap();
+    assert!(wake.timed_out());
+    assert!(started.elapsed() >= Duration::from_millis(25));
+
+    labels_out
+        .publish(&Label {
+            query_id: 1,
+            answer: Answer::DontKnow,
+        })
+        .unwrap();
+    let wake = waiter
+        .wait(&[&trajectories, &labels], Duration::from_secs(5))
+        .unwrap();
+    assert!(!wake.is_ready(0) && wake.is_ready(1), "{wake:?}");
+    assert!(labels.receive().unwrap().is_some());
+    // The notification was consumed: the next wait sleeps until its timeout.
+    let wake = waiter
+        .wait(&[&trajectories, &labels], Duration::from_millis(10))
+        .unwrap();
+    assert!(wake.timed_out());
+}
+
+#[test]
+fn a_finished_run_leaves_no_files_once_cleaned_up() {
+    let run = run_for("finished");
+    {
+        let node = RunNode::join(&run, "learner").unwrap();
+        let _t = node.trajectory_subscriber().unwrap();
+        let _w = node.weight_publisher(Model::Policy, 8).unwrap();
+        assert!(!leftover_files(&run).is_empty());
+    }
+    let report = cleanup_stale(&run).unwrap();
+    assert_eq!(report.alive_nodes, 0);
+    let left = leftover_files(&run);
+    assert!(left.is_empty(), "{left:#?}");
+}
