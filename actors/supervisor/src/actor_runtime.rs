@@ -95,7 +95,11 @@ impl ActorRuntime {
         self.status.heartbeat_unix = now_unix();
         write_json_atomic(&self.status_path, &self.status)?;
         self.last_beat = Some(Instant::now());
-        self.stop_requested |= stop_file(&self.run_dir).exists();
+        // The stop file says who stops: "producers" (rollout workers, labellers) first, then "all".
+        if let Ok(who) = std::fs::read_to_string(stop_file(&self.run_dir)) {
+            let producer = self.status.role == "rollout" || self.status.role == "labeller";
+            self.stop_requested |= producer || who.trim() != "producers";
+        }
         Ok(())
     }
 

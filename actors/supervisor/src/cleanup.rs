@@ -35,9 +35,11 @@ pub fn runs_with_files() -> BTreeSet<String> {
 /// Removes what dead processes of any run left behind; live runs are left alone.
 pub fn cleanup_crashed_runs() -> Result<usize> {
     let mut removed = 0;
-    for id in runs_with_files() {
+    let ids = runs_with_files();
+    for id in ids {
         if let Ok(run) = RunId::new(&id) {
             let report = cleanup_stale(&run)?;
+            tracing::info!(run = id, ?report, "cleanup of an earlier run");
             removed += report.removed_dead_nodes;
             if report.removed_dead_nodes > 0 {
                 tracing::info!(

@@ -102,7 +102,11 @@ pub fn run_pipeline(
         std::thread::sleep(tick);
         let statuses = read_actor_statuses(&run_dir.path);
         for child in children.iter_mut() {
-            child.poll()?;
+            // A dead actor's ports count as connected until cleaned up (publishers would wait
+            // on its full queue): clean up as soon as it is reaped.
+            if child.poll()? && child.state != ActorState::Running {
+                huge_ipc::cleanup_stale(&run_id)?;
+            }
             if child.state == ActorState::Running
                 && is_hung(child, statuses.get(&child.spec.name), p.hung_after_s)
             {
@@ -242,26 +246,37 @@ fn is_hung(child: &SupervisedChild, status: Option<&ActorStatus>, hung_after_s: 
     }
 }
 
-/// The stop file, then SIGTERM after `grace`, then SIGKILL after another `grace`; all at once.
+/// Stops the producers (rollout workers, labellers) first, then the consumers, so that the
+/// learner and the selector trainer drain every trajectory and label before they exit.
+/// Each phase: the stop file, then SIGTERM after `grace`, then SIGKILL after another `grace`.
 fn stop_all(children: &mut [SupervisedChild], run_dir: &RunDir, grace: Duration) -> Result<()> {
+    let (producers, consumers): (Vec<_>, Vec<_>) = children
+        .iter_mut()
+        .partition(|c| c.spec.name.starts_with("rollout") || c.spec.name.starts_with("labeller"));
     let file = stop_file(&run_dir.path);
     std::fs::create_dir_all(file.parent().expect("has a parent"))?;
-    std::fs::write(&file, b"stop\n")?;
-    let wait_all = |children: &mut [SupervisedChild], timeout: Duration| {
+    std::fs::write(&file, b"producers\n")?;
+    stop_phase(producers, grace);
+    std::fs::write(&file, b"all\n")?;
+    stop_phase(consumers, grace);
+    Ok(())
+}
+
+fn stop_phase(mut children: Vec<&mut SupervisedChild>, grace: Duration) {
+    let wait_all = |children: &mut Vec<&mut SupervisedChild>, timeout: Duration| {
         let deadline = Instant::now() + timeout;
         for c in children.iter_mut() {
             c.wait_for_exit(deadline.saturating_duration_since(Instant::now()));
         }
     };
-    wait_all(children, grace);
+    wait_all(&mut children, grace);
     children.iter().for_each(|c| c.signal(libc::SIGTERM));
-    wait_all(children, grace);
+    wait_all(&mut children, grace);
     children.iter().for_each(|c| c.signal(libc::SIGKILL));
-    wait_all(children, Duration::from_secs(5));
+    wait_all(&mut children, Duration::from_secs(5));
     for c in children.iter_mut() {
         c.stop(Duration::ZERO);
     }
-    Ok(())
 }
 
 fn write_supervisor_status(run_dir: &RunDir, children: &[SupervisedChild]) -> Result<()> {

@@ -160,6 +160,11 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
         rt.set("queue_updates_due", updates_due);
         rt.beat()?;
     }
+    // Producers stopped first: whatever is still queued is the last of the run.
+    while let Some(view) = trajectories.receive()? {
+        learner.on_trajectory(&view.to_owned());
+        rt.add("trajectories", 1);
+    }
     learner.save_checkpoint(&checkpoint)?;
     rt.beat_now()
 }
@@ -318,6 +323,7 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
                 explore_episodes += 1;
             }
             selector.on_trajectory(&t);
+            rt.add("trajectories", 1);
         }
         while let Some(label) = label_in.receive()? {
             let before = selector.counts.answered();
@@ -378,6 +384,17 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
         rt.set("selector_version", rounds as f64);
         rt.beat()?;
     }
+    // Producers stopped first: count what is still queued so nothing goes unaccounted.
+    while trajectories.receive()?.is_some() {
+        rt.add("trajectories", 1);
+    }
+    while let Some(label) = label_in.receive()? {
+        let before = selector.counts.answered();
+        selector.on_label(&label);
+        labels += selector.counts.answered() - before;
+    }
+    rt.set_counter(keys::LABELS, labels);
+    rt.set_counter("unknown_labels", selector.counts.unknown_query);
     rt.beat_now()
 }
 

@@ -5,7 +5,8 @@
 //! states from the replay buffer, not live ones). The goal space is a contiguous slice of the
 //! observation ([`EnvSpec::goal_range`]).
 //!
-//! Stepping allocates nothing: observations are written into caller-owned buffers.
+//! Stepping allocates nothing: observations are written into caller-owned buffers. (The pusher's
+//! physics engine, rapier, allocates a little inside each of its steps; see [`pusher`].)
 
 pub mod four_rooms;
 pub mod geometry;

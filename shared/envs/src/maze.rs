@@ -1,6 +1,7 @@
-//! The large maze: a point mass drives through a 13 x 14 grid of unit wall cells, from the bottom
-//! of the left half to a goal on the right, about 32 cells of corridor away (HUGE, Appendix C;
-//! the authors' `complex_maze_env.py`, `HARD_MAZE3`, the one whose target is (8.5, 12)).
+//! The large maze: a point mass drives through a 13 x 14 grid of unit wall cells from its start in
+//! cell (11, 4) to the goal (8.5, 12) in cell (9, 12), 32 cells of corridor away (HUGE, Appendix
+//! C; the authors' `complex_maze_env.py`, maze type 3, `HARD_MAZE3`: the one whose target is
+//! (8.5, 12)).
 //!
 //! The original is a MuJoCo point mass (a sphere of radius 0.1 and density 1000, so a mass of
 //! 4.19) on two slide joints with damping 1, pushed by one motor per axis of gear 100, stepped
@@ -29,7 +30,7 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{distance, Vec2};
-use crate::render::{canvas_to_rgb64, fill_circle, fill_rect, white_canvas, WorldView};
+use crate::render::{canvas_to_rgb64, fill_circle, fill_rects, white_canvas, WorldView};
 use crate::{grid_action_2d, Action, ActionSpace, Env, EnvSpec, Rgb64};
 
 /// Colours of the render: dark grey walls, a blue agent, a green goal.
@@ -159,6 +160,7 @@ impl Default for MazeParams {
 }
 
 /// The parsed layout.
+#[derive(Clone)]
 struct Grid {
     rows: usize,
     cols: usize,
@@ -252,6 +254,7 @@ fn non_negative(name: &str, v: f32) -> Result<(), String> {
 }
 
 /// The validated geometry and the oracle's tables.
+#[derive(Clone)]
 struct Layout {
     grid: Grid,
     /// Free-cell index of each cell (`NO_CELL` for walls).
@@ -459,6 +462,7 @@ fn cell_box(params: &MazeParams, i: i64, j: i64) -> CellBox {
 }
 
 /// The maze environment. Observation: `(x, y, vx, vy)`; goal space: `(x, y)`.
+#[derive(Clone)]
 pub struct Maze {
     params: MazeParams,
     spec: EnvSpec,
@@ -499,14 +503,16 @@ impl Maze {
         ];
         let view = WorldView::new(min, max);
         let mut background = white_canvas();
+        let mut walls = Vec::new();
         for i in 0..rows as i64 {
             for j in 0..cols as i64 {
                 if layout.is_wall(i, j) {
                     let b = cell_box(&params, i, j);
-                    fill_rect(&mut background, &view, b.min, b.max, WALL_RGB);
+                    walls.push((b.min, b.max));
                 }
             }
         }
+        fill_rects(&mut background, &view, &walls, WALL_RGB);
         let n_actions = match params.actions {
             MazeActions::Four => 4,
             MazeActions::Nine => 9,
@@ -599,7 +605,10 @@ impl Maze {
 
     /// The free cells next to `cell` in the order of [`FOUR_ACTIONS`] (`None`: a wall).
     pub fn free_neighbours(&self, cell: (usize, usize)) -> [Option<(usize, usize)>; 4] {
-        let cols = self.layout.grid.cols;
+        let (rows, cols) = (self.layout.grid.rows, self.layout.grid.cols);
+        if cell.0 >= rows || cell.1 >= cols {
+            return [None; 4];
+        }
         let k = self.layout.free_index[cell.0 * cols + cell.1];
         if k == NO_CELL {
             return [None; 4];
@@ -679,8 +688,8 @@ impl Maze {
         let max_piece = 0.5 * p.agent_radius;
         for _ in 0..p.frame_skip {
             // Semi-implicit Euler, implicit in the damping (MuJoCo's Euler integrator).
-            for k in 0..2 {
-                self.vel[k] = (m * self.vel[k] + h * gear * force[k]) / (m + h * b);
+            for (v, f) in self.vel.iter_mut().zip(force) {
+                *v = (m * *v + h * gear * f) / (m + h * b);
             }
             let len = (self.vel[0] * self.vel[0] + self.vel[1] * self.vel[1]).sqrt() * h;
             let pieces = ((len / max_piece).ceil() as usize).max(1);

@@ -22,7 +22,10 @@
 //! hand is stuck on a wall (and it is not observed), whereas here each step's target is the
 //! hand's actual position plus the action, so the observation is the whole state.
 //!
-//! Rapier allocates nothing per step once warm except where noted in the step-cost test.
+//! Stepping allocates only inside rapier 2d 0.36: about one small allocation per physics step
+//! (its solver's per-step scratch), one more per physics step after the hand's velocity had to
+//! be set again (pushing), and one when a contact begins; about 12 a step in all (measured in
+//! `tests/step_cost.rs`). The pusher's own code, the oracle and success allocate nothing.
 
 use rapier2d::prelude::{
     CoefficientCombineRule, ColliderBuilder, Group, InteractionGroups, InteractionTestMode,
@@ -134,7 +137,7 @@ impl Default for PusherParams {
             puck_arena: [-0.23, 0.47, 0.23, 0.73],
             hand_radius: 0.015,
             puck_radius: 0.02,
-            hand_mass: 1.0,
+            hand_mass: 3.0,
             puck_mass: 1.0,
             hand_friction: 1.0,
             wall_friction: 0.0,
@@ -494,12 +497,17 @@ impl Pusher {
         );
         for _ in 0..p.substeps {
             // Set again every physics step: the weld holds the hand to its motion against the
-            // puck; only the walls stop it.
-            self.world.bodies[self.hand].set_linvel(velocity, true);
+            // puck; only the walls stop it. (Only when changed: a mutable access queues the body
+            // in rapier's modified list, which allocates at the next physics step.)
+            if self.world.bodies[self.hand].linvel() != velocity {
+                self.world.bodies[self.hand].set_linvel(velocity, true);
+            }
             self.world.step();
         }
         for body in [self.hand, self.puck] {
-            self.world.bodies[body].set_linvel(Vector::ZERO, true);
+            if self.world.bodies[body].linvel() != Vector::ZERO {
+                self.world.bodies[body].set_linvel(Vector::ZERO, true);
+            }
         }
     }
 }

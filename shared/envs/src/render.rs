@@ -248,6 +248,35 @@ pub fn fill_rect(
     }
 }
 
+/// Fills several world rectangles `(min, max)` as a single shape, so that where they touch (a
+/// wall of grid cells) the anti-aliased edges are not blended twice (which would show a seam).
+pub fn fill_rects(
+    canvas: &mut Pixmap,
+    view: &WorldView,
+    rects: &[([f32; 2], [f32; 2])],
+    rgb: [u8; 3],
+) {
+    let mut builder = PathBuilder::new();
+    for &(min, max) in rects {
+        let (p0, p1) = (
+            view.to_pixel([min[0], max[1]]),
+            view.to_pixel([max[0], min[1]]),
+        );
+        if let Some(rect) = Rect::from_ltrb(p0[0], p0[1], p1[0], p1[1]) {
+            builder.push_rect(rect);
+        }
+    }
+    if let Some(path) = builder.finish() {
+        canvas.fill_path(
+            &path,
+            &paint(rgb),
+            FillRule::Winding,
+            Transform::identity(),
+            None,
+        );
+    }
+}
+
 /// Copies a 64x64 canvas into `out`, composited over white (alpha dropped).
 ///
 /// # Panics
@@ -312,6 +341,24 @@ mod tests {
         assert_eq!(img.pixel(45, 15), [255, 0, 0], "rect");
         assert_eq!(img.pixel(30, 58), [0, 128, 0], "capsule");
         assert_eq!(img.pixel(30, 30), [255, 255, 255], "background");
+    }
+
+    #[test]
+    fn touching_rectangles_filled_together_show_no_seam() {
+        // Cells of 4.5 px: their shared edges fall mid-pixel.
+        let view = WorldView::new([0.0, 0.0], [14.0, 14.0]);
+        let cells: Vec<_> = (0..14)
+            .map(|i| ([i as f32, 3.0], [i as f32 + 1.0, 4.0]))
+            .collect();
+        let mut canvas = white_canvas();
+        fill_rects(&mut canvas, &view, &cells, [64, 64, 64]);
+        let mut img = Rgb64::new();
+        canvas_to_rgb64(&canvas, &mut img);
+        // World y in [3, 4] is rows 45.7..50.3: rows 46..=49 are fully inside.
+        for x in 0..64 {
+            assert_eq!(img.pixel(x, 47), [64, 64, 64], "column {x}");
+        }
+        assert_eq!(img.pixel(10, 40), [255, 255, 255]);
     }
 
     #[test]

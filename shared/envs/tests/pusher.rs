@@ -370,12 +370,11 @@ fn the_render_is_64x64_and_changes_with_the_state() {
     assert!(c.iter().all(|&v| v > 200), "light table: {c:?}");
 }
 
+/// A script phase: step an action until the observation passes a test.
+type Phase<'a> = (usize, &'a dyn Fn(&[f32; 4]) -> bool);
+
 /// A scripted pusher: phases of "step `action` until `done(obs)`", at most `limit` steps each.
-fn run_script(
-    env: &mut Pusher,
-    obs: &mut [f32; 4],
-    script: &[(usize, &dyn Fn(&[f32; 4]) -> bool)],
-) {
+fn run_script(env: &mut Pusher, obs: &mut [f32; 4], script: &[Phase<'_>]) {
     for (i, (action, done)) in script.iter().enumerate() {
         let mut steps = 0;
         while !done(obs) {
@@ -401,7 +400,7 @@ fn a_scripted_push_takes_the_puck_around_both_walls_to_the_goal() {
     let mut obs = [0.0; 4];
     env.reset(&mut ChaCha8Rng::seed_from_u64(0), &mut obs);
     let start_distance = env.oracle_distance(&obs, &g);
-    let script: [(usize, &dyn Fn(&[f32; 4]) -> bool); 14] = [
+    let script: [Phase<'_>; 14] = [
         // Under the puck, then push it up above the first wall's top (0.65).
         (RIGHT, &|o| o[0] >= -0.16 - 1e-4),
         (UP, &|o| o[3] >= 0.695),

@@ -6,7 +6,9 @@ use std::cell::Cell;
 use std::time::Instant;
 
 use huge_envs::four_rooms::FourRooms;
-use huge_envs::{Action, Env};
+use huge_envs::maze::Maze;
+use huge_envs::pusher::Pusher;
+use huge_envs::{Action, ActionSpace, Env};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -35,16 +37,167 @@ fn allocations() -> usize {
 
 /// Random actions that hit walls, corners and doors often (persistent directions).
 fn actions(n: usize) -> Vec<usize> {
+    actions_of(n, 9)
+}
+
+/// `n` persistent random actions among `k`.
+fn actions_of(n: usize, k: usize) -> Vec<usize> {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut a = 0;
     (0..n)
         .map(|_| {
             if rng.gen_bool(0.2) {
-                a = rng.gen_range(0..9);
+                a = rng.gen_range(0..k);
             }
             a
         })
         .collect()
+}
+
+fn discrete_actions(env: &dyn Env) -> usize {
+    match env.spec().action_space {
+        ActionSpace::Discrete { n } => n,
+        ActionSpace::Continuous { .. } => panic!("a discrete env"),
+    }
+}
+
+/// Allocations made by `steps` steps (resetting every `horizon`), after a warm-up episode.
+fn step_allocations(env: &mut dyn Env, steps: usize, horizon: usize) -> usize {
+    let plan = actions_of(steps, discrete_actions(env));
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut obs = vec![0.0f32; env.spec().obs_dim];
+    let goal = env.final_goal().to_vec();
+    // Warm-up: buffers that grow on first use (rapier's contact and solver vectors) may
+    // allocate once.
+    env.reset(&mut rng, &mut obs);
+    for &a in plan.iter().take(horizon) {
+        env.step(Action::Discrete(a), &mut obs);
+    }
+    let before = allocations();
+    let mut total = 0.0;
+    for (i, &a) in plan.iter().enumerate() {
+        if i % horizon == 0 {
+            env.reset(&mut rng, &mut obs);
+        }
+        env.step(Action::Discrete(a), &mut obs);
+        total += env.oracle_distance(&obs, &goal) + env.success(&obs, &goal);
+    }
+    assert!(total.is_finite());
+    allocations() - before
+}
+
+#[test]
+fn the_maze_steps_resets_and_scores_without_allocating() {
+    assert_eq!(step_allocations(&mut Maze::default(), 20_000, 250), 0);
+}
+
+/// Rapier 0.36 allocates inside `PhysicsPipeline::step`, so the pusher's step is not
+/// allocation-free: once per physics step its solver collects a fresh `Vec` of per-worker cursors
+/// (`StageSync::new`), once per physics step after a body was changed through `&mut` the
+/// modified-body list is `mem::take`n (losing its capacity), and new contact manifolds allocate
+/// when contacts begin. With 10 physics steps a step that is about 10-13 small allocations;
+/// this bounds them. The pusher's own code (oracle, success) allocates nothing.
+#[test]
+fn the_pusher_allocates_only_inside_rapier_and_boundedly() {
+    let mut env = Pusher::default();
+    let steps = 3_000;
+    let n = step_allocations(&mut env, steps, 150);
+    let substeps = env.params().substeps;
+    println!("pusher: {:.2} allocations a step", n as f64 / steps as f64);
+    assert!(
+        n <= steps * (substeps + substeps / 2),
+        "{n} allocations in {steps} steps"
+    );
+
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut obs = [0.0f32; 4];
+    env.reset(&mut rng, &mut obs);
+    let states: Vec<[f32; 4]> = actions_of(500, 9)
+        .into_iter()
+        .map(|a| {
+            env.step(Action::Discrete(a), &mut obs);
+            obs
+        })
+        .collect();
+    let goal = env.final_goal().to_vec();
+    let before = allocations();
+    let total: f32 = states
+        .iter()
+        .map(|s| env.oracle_distance(s, &goal) + env.success(s, &goal))
+        .sum();
+    assert_eq!(allocations() - before, 0, "allocations while scoring");
+    assert!(total.is_finite());
+}
+
+/// Steps a second of `env` (resetting every `horizon`) and returns nanoseconds a step.
+fn time_steps(env: &mut dyn Env, steps: usize, horizon: usize) -> f64 {
+    let plan = actions_of(steps, discrete_actions(env));
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut obs = vec![0.0f32; env.spec().obs_dim];
+    env.reset(&mut rng, &mut obs);
+    let t = Instant::now();
+    for (i, &a) in plan.iter().enumerate() {
+        if i % horizon == 0 {
+            env.reset(&mut rng, &mut obs);
+        }
+        env.step(Action::Discrete(a), &mut obs);
+    }
+    t.elapsed().as_nanos() as f64 / plan.len() as f64
+}
+
+/// Oracle and render cost at the states of a short random run.
+fn time_scoring(env: &mut dyn Env) -> (f64, f64) {
+    let plan = actions_of(2000, discrete_actions(env));
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut obs = vec![0.0f32; env.spec().obs_dim];
+    env.reset(&mut rng, &mut obs);
+    let mut states = Vec::new();
+    for &a in &plan {
+        env.step(Action::Discrete(a), &mut obs);
+        states.push(obs.clone());
+    }
+    let goal = env.final_goal().to_vec();
+    let t = Instant::now();
+    let mut sum = 0.0;
+    for _ in 0..50 {
+        for s in &states {
+            sum += env.oracle_distance(s, &goal);
+        }
+    }
+    let oracle_ns = t.elapsed().as_nanos() as f64 / (50.0 * states.len() as f64);
+    assert!(sum.is_finite());
+    let mut img = huge_envs::Rgb64::new();
+    let t = Instant::now();
+    for s in &states {
+        env.render(s, Some(&goal), &mut img);
+    }
+    let render_us = t.elapsed().as_secs_f64() * 1e6 / states.len() as f64;
+    (oracle_ns, render_us)
+}
+
+/// Steps per second on one core for the maze and the pusher:
+/// `cargo test -p huge-envs --release --test step_cost -- --ignored --nocapture`.
+#[test]
+#[ignore = "timing; run with --release"]
+fn the_maze_and_the_pusher_step_fast_enough() {
+    let mut maze = Maze::default();
+    let maze_ns = time_steps(&mut maze, 1 << 19, 250);
+    let (maze_oracle, maze_render) = time_scoring(&mut maze);
+    let mut pusher = Pusher::default();
+    let pusher_ns = time_steps(&mut pusher, 1 << 15, 150);
+    let (pusher_oracle, pusher_render) = time_scoring(&mut pusher);
+    println!(
+        "maze: step {maze_ns:.0} ns ({:.0} steps/s), oracle {maze_oracle:.0} ns, render \
+         {maze_render:.1} us",
+        1e9 / maze_ns
+    );
+    println!(
+        "pusher: step {pusher_ns:.0} ns ({:.0} steps/s), oracle {pusher_oracle:.0} ns, render \
+         {pusher_render:.1} us",
+        1e9 / pusher_ns
+    );
+    assert!(maze_ns < 2_000.0, "maze step took {maze_ns} ns");
+    assert!(pusher_ns < 200_000.0, "pusher step took {pusher_ns} ns");
 }
 
 #[test]

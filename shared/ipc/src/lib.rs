@@ -33,6 +33,14 @@
 //! about 10 000 times, then sleeps in steps growing to 10 ms: a publisher blocked for long
 //! costs little CPU but may notice free room up to 10 ms late.
 //!
+//! iceoryx2 also drops without a word in one more case, safe overflow or not: a subscriber
+//! connects to a publisher newer than itself only at its next `receive`, and until then a
+//! sample that does not fit in its queue is skipped for it. So every trajectory and label
+//! carries a per-publisher sequence number; a send that reached fewer consumers than are
+//! registered is sent again (after waking them) until all have it or `max_block` passes, and
+//! consumers drop the repeats they already have ([`ReceiveStats::repeats`]). Queries are
+//! refused instead ([`IpcError::ConsumerFull`]).
+//!
 //! A message published while no consumer is connected reaches nobody (publish-subscribe has no
 //! memory, except the last weight snapshot): start consumers first, or wait for
 //! `consumers() > 0`.
@@ -46,15 +54,21 @@
 //! ([`ReceiveStats`]) and do not stop the stream.
 //!
 //! # Threads
-//! iceoryx2's `ipc::Service` ports are not `Send`, and neither are this crate's ports, views,
-//! [`RunNode`] and [`Waiter`]. Keep all of a process's ports on one thread; a second thread that
-//! needs ports joins the run with its own `RunNode`.
+//! iceoryx2's `ipc::Service` ports are not `Send`, and neither are this crate's ports and views
+//! (the compiler enforces it). Create each port on the thread that uses it and keep a process's
+//! ports on one thread; a second thread that needs ports makes its own `RunNode` and `Waiter`.
+//!
+//! ```compile_fail
+//! fn needs_send<T: Send>() {}
+//! needs_send::<huge_ipc::TrajectorySubscriber>();
+//! ```
 //!
 //! # Crashes
 //! A killed process leaves its resources behind until a process of the same run creates a node
-//! (iceoryx2 then removes dead nodes' resources) or calls [`cleanup_stale`]. A blocked publisher
-//! whose consumer was killed waits until `max_block` passes (the dead consumer still counts as
-//! connected until cleanup).
+//! (iceoryx2 then removes dead nodes' resources) or calls [`cleanup_stale`]. Until then a killed
+//! consumer still counts as registered: once its queue is full, each send to it waits
+//! `max_block` and fails with [`IpcError::DeliveryTimedOut`]. Supervisors clean up right after
+//! reaping a crashed child.
 
 mod cleanup;
 mod error;

@@ -1,12 +1,13 @@
 //! Plumbing shared by all typed ports: opening a topic's two services with the topic's settings,
 //! the back-pressure handler with its counters, and sending + notifying.
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::fmt::Debug;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -150,6 +151,8 @@ pub(crate) struct SendCounters {
     sent: AtomicU64,
     /// Incremented by the handler each time a delivery first finds a full queue.
     full_queue_encounters: AtomicU64,
+    /// How long the handler may still let the current send wait, in nanoseconds.
+    block_budget_ns: AtomicU64,
     waited: AtomicU64,
     undelivered: AtomicU64,
 }
@@ -175,6 +178,8 @@ pub(crate) struct Outbox<
     delivery: Delivery,
     max_block: Duration,
     counters: Arc<SendCounters>,
+    /// Numbers this publisher's messages from 1, so that consumers drop repeats.
+    next_sequence: Cell<u64>,
     service: PubSubService<ipc::Service, P, H>,
     // Kept so that the event service outlives the notifier made from it.
     _events: EventService<ipc::Service>,
@@ -199,17 +204,14 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
     ) -> Result<Self, IpcError> {
         let counters = Arc::new(SendCounters::default());
         let max_block = node.max_block();
-        let handler_counters = Arc::clone(&counters);
+        let shared = Arc::clone(&counters);
         let handler = move |info: &BackpressureInfo| {
             if info.retries == 0 {
-                handler_counters
-                    .full_queue_encounters
-                    .fetch_add(1, Ordering::Relaxed);
+                shared.full_queue_encounters.fetch_add(1, Ordering::Relaxed);
             }
+            let budget = Duration::from_nanos(shared.block_budget_ns.load(Ordering::Relaxed));
             match delivery {
-                Delivery::BlockPublisher if info.elapsed_time < max_block => {
-                    BackpressureAction::Retry
-                }
+                Delivery::BlockPublisher if info.elapsed_time < budget => BackpressureAction::Retry,
                 _ => BackpressureAction::DiscardDataAndFail,
             }
         };
@@ -230,6 +232,7 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
             delivery,
             max_block,
             counters,
+            next_sequence: Cell::new(1),
             service,
             _events: events,
         })
@@ -239,22 +242,51 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
         self.counters.stats()
     }
 
-    /// Sends a written sample and wakes the consumers. Fails, after counting, if some consumer
-    /// did not get it; the consumers that did are still woken.
-    pub fn send(&self, sample: SampleMut<ipc::Service, P, H>) -> Result<(), IpcError> {
-        let encounters_before = self.counters.full_queue_encounters.load(Ordering::Relaxed);
-        let result = sample.send();
-        if self.counters.full_queue_encounters.load(Ordering::Relaxed) != encounters_before {
-            self.counters.waited.fetch_add(1, Ordering::Relaxed);
-        }
-        let outcome = match result {
-            Ok(_) => {
-                self.counters.sent.fetch_add(1, Ordering::Relaxed);
-                Ok(())
-            }
-            Err(SendError::UnableToDeliver) => {
-                self.counters.undelivered.fetch_add(1, Ordering::Relaxed);
-                Err(match self.delivery {
+    /// Writes a sample with `write` (given the message's sequence number), sends it, and wakes
+    /// the consumers. Fails, after counting, if some consumer did not get it; the consumers that
+    /// did are still woken.
+    ///
+    /// iceoryx2 delivers to a subscriber's queue before that subscriber has connected to a new
+    /// publisher (it connects on its next receive), but once that queue is full it drops the
+    /// sample for it without a word, even with safe overflow off. So a send that reached fewer
+    /// consumers than are registered is written and sent again, with the same sequence number
+    /// (which the consumers that already have it drop), until all have it or `max_block`
+    /// passes; for a refusing topic it fails at once.
+    pub fn send(
+        &self,
+        mut write: impl FnMut(u64) -> Result<SampleMut<ipc::Service, P, H>, IpcError>,
+    ) -> Result<(), IpcError> {
+        let sequence = self.next_sequence.get();
+        let started = Instant::now();
+        let mut pause = Duration::from_micros(100);
+        let mut waited = false;
+        loop {
+            let budget = self.max_block.saturating_sub(started.elapsed());
+            let budget_ns = u64::try_from(budget.as_nanos()).unwrap_or(u64::MAX);
+            self.counters
+                .block_budget_ns
+                .store(budget_ns, Ordering::Relaxed);
+            let registered = self.consumers();
+            let sample = write(sequence)?;
+            let encounters_before = self.counters.full_queue_encounters.load(Ordering::Relaxed);
+            let result = sample.send();
+            waited |=
+                self.counters.full_queue_encounters.load(Ordering::Relaxed) != encounters_before;
+            let missed_someone = matches!(result, Ok(n) if n < registered);
+            let outcome = match result {
+                Ok(_) if !missed_someone || self.delivery == Delivery::NewestWins => Ok(()),
+                Ok(_)
+                    if self.delivery == Delivery::BlockPublisher
+                        && started.elapsed() < self.max_block =>
+                {
+                    // Wake the late consumer so that it connects, then try again.
+                    self.wake_consumers()?;
+                    waited = true;
+                    std::thread::sleep(pause);
+                    pause = (pause * 2).min(Duration::from_millis(10));
+                    continue;
+                }
+                Ok(_) | Err(SendError::UnableToDeliver) => Err(match self.delivery {
                     Delivery::BlockPublisher => IpcError::DeliveryTimedOut {
                         topic: self.topic.full.clone(),
                         waited: self.max_block,
@@ -262,15 +294,21 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
                     _ => IpcError::ConsumerFull {
                         topic: self.topic.full.clone(),
                     },
-                })
+                }),
+                Err(e) => Err(IpcError::transport(&self.topic.full, "sending", e)),
+            };
+            if waited {
+                self.counters.waited.fetch_add(1, Ordering::Relaxed);
             }
-            Err(e) => {
-                self.counters.undelivered.fetch_add(1, Ordering::Relaxed);
-                Err(IpcError::transport(&self.topic.full, "sending", e))
-            }
-        };
-        self.wake_consumers()?;
-        outcome
+            let counter = match outcome {
+                Ok(()) => &self.counters.sent,
+                Err(_) => &self.counters.undelivered,
+            };
+            counter.fetch_add(1, Ordering::Relaxed);
+            self.next_sequence.set(sequence + 1);
+            self.wake_consumers()?;
+            return outcome;
+        }
     }
 
     pub fn wake_consumers(&self) -> Result<(), IpcError> {
@@ -301,6 +339,8 @@ pub(crate) struct Inbox<
     pub listener: Listener<ipc::Service>,
     pub protocol_version: u32,
     stats: Cell<ReceiveStats>,
+    /// The last sequence number seen from each publisher.
+    last_sequence: RefCell<Vec<(UniquePublisherId, u64)>>,
     // Kept so that the services outlive the ports made from them.
     _service: PubSubService<ipc::Service, P, H>,
     _events: EventService<ipc::Service>,
@@ -326,6 +366,7 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
             listener,
             protocol_version: node.protocol_version(),
             stats: Cell::new(ReceiveStats::default()),
+            last_sequence: RefCell::new(Vec::new()),
             _service: service,
             _events: events,
         })
@@ -339,6 +380,28 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
         let mut s = self.stats.get();
         s.received += 1;
         self.stats.set(s);
+    }
+
+    /// True (and counted) if `sequence` from `origin` was seen already: a repeat to drop.
+    pub fn is_repeat(&self, origin: UniquePublisherId, sequence: u64) -> bool {
+        let mut last = self.last_sequence.borrow_mut();
+        let repeat = match last.iter_mut().find(|(o, _)| *o == origin) {
+            Some((_, seen)) if sequence <= *seen => true,
+            Some((_, seen)) => {
+                *seen = sequence;
+                false
+            }
+            None => {
+                last.push((origin, sequence));
+                false
+            }
+        };
+        if repeat {
+            let mut s = self.stats.get();
+            s.repeats += 1;
+            self.stats.set(s);
+        }
+        repeat
     }
 
     /// Counts a refused message and returns the error that says why.

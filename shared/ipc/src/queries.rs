@@ -72,15 +72,18 @@ fn inbox<M: std::fmt::Debug + ZeroCopySend>(
     })
 }
 
+/// Sends the message `make(sequence)`.
 fn send<M: std::fmt::Debug + ZeroCopySend>(
     outbox: &Outbox<M, ()>,
-    message: M,
+    make: impl Fn(u64) -> M,
 ) -> Result<(), IpcError> {
-    let sample = outbox
-        .publisher
-        .loan_uninit()
-        .map_err(|e| IpcError::transport(&outbox.topic.full, "loaning a sample", e))?;
-    outbox.send(sample.write_payload(message))
+    outbox.send(|sequence| {
+        let sample = outbox
+            .publisher
+            .loan_uninit()
+            .map_err(|e| IpcError::transport(&outbox.topic.full, "loaning a sample", e))?;
+        Ok(sample.write_payload(make(sequence)))
+    })
 }
 
 /// Sends comparison queries to the labeller(s).
@@ -102,7 +105,7 @@ impl QueryPublisher {
     pub fn publish(&self, query: &Query) -> Result<(), IpcError> {
         let message = QueryMessage::encode(query, self.protocol_version)
             .map_err(|reason| IpcError::unsendable(&self.outbox.topic.full, reason))?;
-        send(&self.outbox, message)
+        send(&self.outbox, |_sequence| message)
     }
 
     pub fn consumers(&self) -> usize {
@@ -174,10 +177,9 @@ impl LabelPublisher {
 
     /// Sends `label`; waits while the selector trainer's queue (256) is full.
     pub fn publish(&self, label: &Label) -> Result<(), IpcError> {
-        send(
-            &self.outbox,
-            LabelMessage::encode(label, self.protocol_version),
-        )
+        send(&self.outbox, |sequence| {
+            LabelMessage::encode(label, self.protocol_version, sequence)
+        })
     }
 
     pub fn consumers(&self) -> usize {
@@ -204,20 +206,25 @@ impl LabelSubscriber {
     /// The next label, if one is waiting; a refused message is an error naming the topic.
     pub fn receive(&self) -> Result<Option<Label>, IpcError> {
         let inbox = &self.inbox;
-        let Some(sample) = inbox
-            .subscriber
-            .receive()
-            .map_err(|e| inbox.receive_error(e))?
-        else {
-            return Ok(None);
-        };
-        let message = sample.payload();
-        inbox.check_protocol(message.protocol_version)?;
-        let label = message
-            .decode()
-            .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
-        inbox.count_received();
-        Ok(Some(label))
+        loop {
+            let Some(sample) = inbox
+                .subscriber
+                .receive()
+                .map_err(|e| inbox.receive_error(e))?
+            else {
+                return Ok(None);
+            };
+            let message = sample.payload();
+            inbox.check_protocol(message.protocol_version)?;
+            let label = message
+                .decode()
+                .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+            if inbox.is_repeat(sample.origin(), message.sequence) {
+                continue;
+            }
+            inbox.count_received();
+            return Ok(Some(label));
+        }
     }
 
     pub fn stats(&self) -> ReceiveStats {

@@ -189,13 +189,15 @@ pub struct ReceiveStats {
     pub received: u64,
     /// Messages refused: another protocol version, or a header that disagrees with its payload.
     pub refused: u64,
+    /// Repeats dropped: a message this subscriber already had, sent again for another consumer.
+    pub repeats: u64,
 }
 
 /// This process's membership in a run: one iceoryx2 node, from which all its ports are made.
 ///
-/// Ports (and this node) are not `Send`: iceoryx2's `ipc::Service` ports are single-threaded.
-/// Create and use all of a process's ports on one thread; a role that needs a second thread
-/// gives it its own `RunNode`.
+/// The ports made from it are not `Send` (iceoryx2's `ipc::Service` ports are single-threaded):
+/// create and use them on one thread; a role that needs a second thread gives it its own
+/// `RunNode`.
 pub struct RunNode {
     run: RunId,
     role: String,

@@ -91,22 +91,23 @@ impl TrajectoryPublisher {
         let floats = layout
             .payload_len()
             .ok_or_else(|| IpcError::unsendable(topic, "payload size overflows"))?;
-        let mut sample = self
-            .outbox
-            .publisher
-            .loan_slice_uninit(floats)
-            .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
-        *sample.user_header_mut() = header;
-        let payload = sample.payload_mut();
-        let (goal, rest) = payload.split_at_mut(layout.states_start());
-        let (states, actions) = rest.split_at_mut(layout.actions_start() - layout.states_start());
-        write_floats(goal, &t.commanded_goal);
-        write_floats(states, &t.states);
-        write_floats(actions, &t.actions);
-        // SAFETY: `describe` checked that goal, states and actions have exactly the lengths of
-        // the three parts, which together are the whole payload: every float is written.
-        let sample = unsafe { sample.assume_init() };
-        self.outbox.send(sample)
+        let publisher = &self.outbox.publisher;
+        self.outbox.send(|sequence| {
+            let mut sample = publisher
+                .loan_slice_uninit(floats)
+                .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
+            *sample.user_header_mut() = TrajectoryHeader { sequence, ..header };
+            let payload = sample.payload_mut();
+            let (goal, rest) = payload.split_at_mut(layout.states_start());
+            let (states, actions) =
+                rest.split_at_mut(layout.actions_start() - layout.states_start());
+            write_floats(goal, &t.commanded_goal);
+            write_floats(states, &t.states);
+            write_floats(actions, &t.actions);
+            // SAFETY: `describe` checked that goal, states and actions have exactly the lengths
+            // of the three parts, which together are the whole payload: every float is written.
+            Ok(unsafe { sample.assume_init() })
+        })
     }
 
     /// Consumers connected right now, in any process of the run.
@@ -158,25 +159,30 @@ impl TrajectorySubscriber {
     /// before receiving more.
     pub fn receive(&self) -> Result<Option<TrajectoryView<'_>>, IpcError> {
         let inbox = &self.inbox;
-        let Some(sample) = inbox
-            .subscriber
-            .receive()
-            .map_err(|e| inbox.receive_error(e))?
-        else {
-            return Ok(None);
-        };
-        let header = *sample.user_header();
-        inbox.check_protocol(header.protocol_version)?;
-        let kind = header
-            .validate(sample.payload().len())
-            .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
-        inbox.count_received();
-        Ok(Some(TrajectoryView {
-            layout: header.layout(),
-            kind,
-            sample,
-            _subscriber: PhantomData,
-        }))
+        loop {
+            let Some(sample) = inbox
+                .subscriber
+                .receive()
+                .map_err(|e| inbox.receive_error(e))?
+            else {
+                return Ok(None);
+            };
+            let header = *sample.user_header();
+            inbox.check_protocol(header.protocol_version)?;
+            let kind = header
+                .validate(sample.payload().len())
+                .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+            if inbox.is_repeat(sample.origin(), header.sequence) {
+                continue;
+            }
+            inbox.count_received();
+            return Ok(Some(TrajectoryView {
+                layout: header.layout(),
+                kind,
+                sample,
+                _subscriber: PhantomData,
+            }));
+        }
     }
 
     pub fn stats(&self) -> ReceiveStats {

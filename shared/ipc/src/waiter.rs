@@ -61,7 +61,7 @@ impl Wake {
     }
 }
 
-/// Waits on several subscribers at once. One per process (or per thread); not `Send`.
+/// Waits on several subscribers at once; one per thread that waits.
 pub struct Waiter {
     waitset: WaitSet<ipc::Service>,
 }

@@ -107,25 +107,26 @@ impl WeightPublisher {
     /// Publishes `weights` as version `version`: one copy into the loaned sample.
     pub fn publish_weights(&self, version: u64, weights: &[f32]) -> Result<(), IpcError> {
         let topic = &self.outbox.topic.full;
-        let mut sample = self
-            .outbox
-            .publisher
-            .loan_slice_uninit(weights.len())
-            .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
-        *sample.user_header_mut() = WeightSnapshotHeader {
+        let header = WeightSnapshotHeader {
             version,
             len: weights.len() as u64,
             protocol_version: self.protocol_version,
             model: self.model as u8,
             reserved: [0; 3],
         };
-        for (d, s) in sample.payload_mut().iter_mut().zip(weights) {
-            *d = MaybeUninit::new(*s);
-        }
-        // SAFETY: the payload has exactly `weights.len()` floats and each was written above.
-        let sample = unsafe { sample.assume_init() };
         self.refresh_known_subscribers();
-        self.outbox.send(sample)
+        let publisher = &self.outbox.publisher;
+        self.outbox.send(|_sequence| {
+            let mut sample = publisher
+                .loan_slice_uninit(weights.len())
+                .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
+            *sample.user_header_mut() = header;
+            for (d, s) in sample.payload_mut().iter_mut().zip(weights) {
+                *d = MaybeUninit::new(*s);
+            }
+            // SAFETY: the payload has exactly `weights.len()` floats and each was written above.
+            Ok(unsafe { sample.assume_init() })
+        })
     }
 
     /// Hands the latest snapshot to subscribers that joined since the last publish or offer,

@@ -27,6 +27,9 @@ pub struct TrajectoryHeader {
     pub episode: u64,
     pub policy_version: u64,
     pub selector_version: u64,
+    /// Numbers the publisher's messages from 1; a repeat (sent again because some consumer
+    /// missed it) is dropped by the consumers that already have it.
+    pub sequence: u64,
     pub protocol_version: u32,
     pub worker: u32,
     pub obs_dim: u32,
@@ -85,6 +88,7 @@ impl TrajectoryHeader {
             episode: t.episode,
             policy_version: t.policy_version,
             selector_version: t.selector_version,
+            sequence: 0,
             protocol_version,
             worker: t.worker,
             obs_dim: to_u32("obs_dim", t.obs_dim)?,
@@ -244,6 +248,8 @@ impl QueryMessage {
 #[type_name("huge.LabelMessage")]
 pub struct LabelMessage {
     pub query_id: u64,
+    /// As in [`TrajectoryHeader::sequence`].
+    pub sequence: u64,
     pub protocol_version: u32,
     /// An [`Answer`] as `u8`.
     pub answer: u8,
@@ -251,9 +257,10 @@ pub struct LabelMessage {
 }
 
 impl LabelMessage {
-    pub fn encode(l: &Label, protocol_version: u32) -> Self {
+    pub fn encode(l: &Label, protocol_version: u32, sequence: u64) -> Self {
         LabelMessage {
             query_id: l.query_id,
+            sequence,
             protocol_version,
             answer: l.answer as u8,
             reserved: [0; 3],
@@ -282,13 +289,13 @@ mod tests {
 
     #[test]
     fn wire_types_have_no_hidden_padding() {
-        assert_eq!(size_of::<TrajectoryHeader>(), 3 * 8 + 6 * 4 + 8);
+        assert_eq!(size_of::<TrajectoryHeader>(), 4 * 8 + 6 * 4 + 8);
         assert_eq!(size_of::<WeightSnapshotHeader>(), 2 * 8 + 4 + 4);
         assert_eq!(
             size_of::<QueryMessage>(),
             3 * 8 + 4 * 4 + 3 * 4 * MAX_QUERY_DIM
         );
-        assert_eq!(size_of::<LabelMessage>(), 8 + 4 + 4);
+        assert_eq!(size_of::<LabelMessage>(), 2 * 8 + 4 + 4);
         assert_eq!(align_of::<TrajectoryHeader>(), 8);
     }
 
@@ -344,7 +351,7 @@ mod tests {
                 query_id: 9,
                 answer,
             };
-            assert_eq!(LabelMessage::encode(&l, 1).decode().unwrap(), l);
+            assert_eq!(LabelMessage::encode(&l, 1, 1).decode().unwrap(), l);
         }
         let unknown = LabelMessage {
             answer: 4,

@@ -253,3 +253,24 @@ fn a_finished_run_leaves_no_files_once_cleaned_up() {
     let left = leftover_files(&run);
     assert!(left.is_empty(), "{left:#?}");
 }
+
+#[test]
+fn a_trajectory_far_larger_than_the_publishers_hint_still_arrives_intact() {
+    let run = run_for("grow");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "rollout-0").unwrap();
+    let subscriber = node.trajectory_subscriber().unwrap();
+    let publisher = node.trajectory_publisher(16).unwrap();
+    let small = small_trajectory(1);
+    let mut large = Trajectory::with_capacity(8, 2, 3, 500);
+    large.episode = 2;
+    large.commanded_goal = vec![1.0, 2.0, 3.0];
+    large.states.extend((0..501 * 8).map(|i| i as f32));
+    large.actions.extend((0..500 * 2).map(|i| -(i as f32)));
+    publisher.publish(&small).unwrap();
+    publisher.publish(&large).unwrap();
+    publisher.publish(&small).unwrap();
+    assert_eq!(subscriber.receive().unwrap().unwrap().to_owned(), small);
+    assert_eq!(subscriber.receive().unwrap().unwrap().to_owned(), large);
+    assert_eq!(subscriber.receive().unwrap().unwrap().to_owned(), small);
+}

@@ -17,7 +17,7 @@ const CHILD_ENV: &str = "HUGE_IPC_TEST_CHILD";
 const RUN_ENV: &str = "HUGE_IPC_TEST_RUN";
 const CHILD_DEADLINE: Duration = Duration::from_secs(40);
 const STEP: Duration = Duration::from_secs(20);
-/// Lines a child prints for its parent start with this; everything else is just echoed.
+/// Messages a child prints for its parent start with this; other output is just echoed.
 const TAG: &str = "HUGE-IPC ";
 
 // ---------------------------------------------------------------------------------------------
@@ -126,9 +126,10 @@ impl Peer {
         let who = role.to_string();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                match line.strip_prefix(TAG) {
-                    Some(message) => {
-                        if tx.send(message.to_string()).is_err() {
+                // libtest may have begun the line ("test ... ") before the child's message.
+                match line.find(TAG) {
+                    Some(at) => {
+                        if tx.send(line[at + TAG.len()..].to_string()).is_err() {
                             break;
                         }
                     }
@@ -144,21 +145,15 @@ impl Peer {
         }
     }
 
-    /// Waits for the child's line `key ...` and returns the rest of it.
+    /// Waits for the child's next message, which must be `key ...`, and returns the rest of it.
     fn expect(&self, key: &str, timeout: Duration) -> String {
-        let deadline = Instant::now() + timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(line) => {
-                    let (k, rest) = line.split_once(' ').unwrap_or((&line, ""));
-                    if k == key {
-                        return rest.to_string();
-                    }
-                    panic!("{}: expected {key:?}, got {line:?}", self.role);
-                }
-                Err(e) => panic!("{}: no {key:?} line within {timeout:?} ({e})", self.role),
-            }
+        let line = self
+            .lines
+            .recv_timeout(timeout)
+            .unwrap_or_else(|e| panic!("{}: no {key:?} line within {timeout:?} ({e})", self.role));
+        match line.split_once(' ').unwrap_or((&line, "")) {
+            (k, rest) if k == key => rest.to_string(),
+            _ => panic!("{}: expected {key:?}, got {line:?}", self.role),
         }
     }
 
@@ -222,6 +217,7 @@ fn child_roles_run_only_when_a_test_starts_this_binary_as_a_peer() {
     match role.as_str() {
         "publish-one" => publish_one(&run),
         "publish-many" => publish_many(&run),
+        "publish-forty-on-go" => publish_forty_on_go(&run),
         "late-weights" => read_late_weights(&run),
         "wait-and-measure" => wait_and_measure(&run),
         "hold-until-killed" => hold_until_killed(&run),
@@ -274,6 +270,26 @@ fn publish_many(run: &RunId) {
         format!("{} {} {}", s.sent, s.waited, s.undelivered),
     );
     // Exit at once: the consumer still has queued trajectories to read from a gone publisher.
+}
+
+fn publish_forty_on_go(run: &RunId) {
+    let node = RunNode::join(run, "rollout-1").unwrap();
+    let publisher = node.trajectory_publisher(1024).unwrap();
+    say("ready", "");
+    let mut go = String::new();
+    std::io::stdin().read_line(&mut go).unwrap();
+    assert_eq!(go.trim(), "go");
+    for episode in 0..40 {
+        publisher
+            .publish(&sample_trajectory(episode, 4, 1, 2, 50))
+            .unwrap();
+    }
+    let s = publisher.stats();
+    say(
+        "stats",
+        format!("{} {} {}", s.sent, s.waited, s.undelivered),
+    );
+    wait_for_stdin_to_close();
 }
 
 fn read_late_weights(run: &RunId) {
@@ -418,7 +434,59 @@ fn a_thousand_trajectories_arrive_in_order_none_lost_or_duplicated_while_the_con
     assert!(peer.wait(STEP).success());
     // Nothing more, and nothing twice.
     assert!(trajectories.receive().unwrap().is_none());
-    assert_eq!(trajectories.stats().received, 1000);
+    let received = trajectories.stats();
+    eprintln!("consumer: {received:?}");
+    assert_eq!((received.received, received.refused), (1000, 0));
+}
+
+#[test]
+fn consumers_busy_when_a_new_producer_appears_still_get_every_trajectory_once() {
+    let run = run_for("busy");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "learner").unwrap();
+    // Subscribed before the producer exists: iceoryx2 connects it to that producer only at its
+    // next receive, and until then drops what does not fit in its queue.
+    let late = node.trajectory_subscriber().unwrap();
+    let mut peer = Peer::spawn("publish-forty-on-go", &run);
+    peer.expect("ready", STEP);
+    // Subscribed after: connected at once.
+    let prompt = node.trajectory_subscriber().unwrap();
+    let stdin = peer.stdin.as_mut().unwrap();
+    writeln!(stdin, "go").unwrap();
+    stdin.flush().unwrap();
+    std::thread::sleep(Duration::from_millis(300)); // busy: neither subscriber receives
+
+    let waiter = Waiter::new().unwrap();
+    let (mut from_late, mut from_prompt) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + STEP;
+    while from_late.len() < 40 || from_prompt.len() < 40 {
+        assert!(
+            Instant::now() < deadline,
+            "{} and {} arrived",
+            from_late.len(),
+            from_prompt.len()
+        );
+        while let Some(view) = late.receive().unwrap() {
+            from_late.push(view.episode());
+        }
+        while let Some(view) = prompt.receive().unwrap() {
+            from_prompt.push(view.episode());
+        }
+        waiter
+            .wait(&[&late, &prompt], Duration::from_millis(100))
+            .unwrap();
+    }
+    let all: Vec<u64> = (0..40).collect();
+    assert_eq!(from_late, all);
+    assert_eq!(from_prompt, all);
+    let stats = peer.expect("stats", STEP);
+    eprintln!(
+        "producer (sent waited undelivered): {stats}; late consumer {:?}; prompt consumer {:?}",
+        late.stats(),
+        prompt.stats()
+    );
+    assert!(stats.starts_with("40 ") && stats.ends_with(" 0"), "{stats}");
+    peer.finish();
 }
 
 #[test]

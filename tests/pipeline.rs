@@ -1,0 +1,325 @@
+//! End-to-end tests of the multi-process pipeline: the real `huge` binary, real processes,
+//! real shared memory. Processes are killed on purpose; every process a test starts ends by
+//! itself (timeouts, and the actors die with their supervisor).
+
+use huge_supervisor::status::{read_actor_statuses, read_json, ActorStatus, SupervisorStatus};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/four_rooms.toml");
+
+/// A small task (a goal in the start room) with small networks: solved in seconds.
+const SMALL: &[&str] = &[
+    "env.goal=[0.25, -0.2]",
+    "learner.hidden=[64, 64]",
+    "selector.hidden=[64, 64]",
+    "selector.steps_per_round=50",
+    "pipeline.updates_per_step=0.7",
+    "pipeline.heartbeat_s=0.2",
+    "pipeline.hung_after_s=20",
+    "pipeline.grace_s=2",
+    "rollout.frontier_start=30",
+    "run.success_threshold=0.8",
+    "eval.every_episodes=10",
+];
+
+fn start_run(dir: &Path, extra: &[&str]) -> Child {
+    let mut args = vec![
+        "run".to_string(),
+        CONFIG.into(),
+        "--seed".into(),
+        "0".into(),
+        "--run-dir".into(),
+        dir.to_string_lossy().into(),
+    ];
+    for o in SMALL.iter().chain(extra) {
+        args.push("--set".into());
+        args.push(o.to_string());
+    }
+    Command::new(env!("CARGO_BIN_EXE_huge"))
+        .args(&args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for a child with a deadline; kills it (and fails) if it runs over.
+fn wait_with_timeout(mut child: Child, timeout: Duration) -> (bool, String) {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            let out = child.wait_with_output().unwrap();
+            let text = format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+            return (status.success(), text);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "timed out after {timeout:?}: {}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn wait_until(timeout: Duration, what: &str, mut cond: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !cond() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn status(dir: &Path, actor: &str) -> ActorStatus {
+    read_actor_statuses(dir)
+        .remove(actor)
+        .unwrap_or_else(|| panic!("no status of {actor} in {}", dir.display()))
+}
+
+fn counter(dir: &Path, actor: &str, key: &str) -> u64 {
+    status(dir, actor).counters.get(key).copied().unwrap_or(0)
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn run_id(dir: &Path) -> huge_ipc::RunId {
+    huge_ipc::RunId::new(
+        std::fs::read_to_string(dir.join("control/run_id"))
+            .unwrap()
+            .trim(),
+    )
+    .unwrap()
+}
+
+fn alive(pid: u32) -> bool {
+    // A zombie is not alive: check the state in /proc, not just existence.
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => !stat
+            .rsplit(')')
+            .next()
+            .unwrap_or("")
+            .trim_start()
+            .starts_with('Z'),
+        Err(_) => false,
+    }
+}
+
+fn kill9(pid: u32) {
+    // SAFETY: kill(2) on a pid this test started.
+    unsafe {
+        libc::kill(pid as i32, libc::SIGKILL);
+    }
+}
+
+fn tempdir() -> (tempfile::TempDir, PathBuf) {
+    let t = tempfile::tempdir().unwrap();
+    let p = t.path().join("run");
+    (t, p)
+}
+
+#[test]
+fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behind() {
+    let (_t, dir) = tempdir();
+    let (ok, out) = wait_with_timeout(
+        start_run(&dir, &["run.timesteps=15000"]),
+        Duration::from_secs(120),
+    );
+    assert!(ok, "{out}");
+    let s = summary(&dir);
+    assert!(s["to_success"].is_object(), "not solved: {s}");
+    let sup: SupervisorStatus = read_json(&dir.join("status/supervisor.json")).unwrap();
+    assert!(sup.actors.iter().all(|a| a.state == "done"), "{sup:?}");
+    assert!(
+        huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
+        "{:?}",
+        huge_ipc::leftover_files(&run_id(&dir))
+    );
+}
+
+#[test]
+fn trajectories_and_labels_are_neither_lost_nor_duplicated_between_processes() {
+    let (_t, dir) = tempdir();
+    let (ok, out) = wait_with_timeout(
+        start_run(&dir, &["run.timesteps=6000", "run.stop_on_success=false"]),
+        Duration::from_secs(120),
+    );
+    assert!(ok, "{out}");
+    let sent = counter(&dir, "rollout-0", "sent_trajectories");
+    assert!(sent > 50, "too few trajectories to say anything: {sent}");
+    assert_eq!(
+        counter(&dir, "rollout-0", "episodes"),
+        sent,
+        "every episode was published once"
+    );
+    assert_eq!(
+        counter(&dir, "learner", "trajectories"),
+        sent,
+        "the learner got every trajectory once"
+    );
+    assert_eq!(
+        counter(&dir, "selector", "trajectories"),
+        sent,
+        "the selector got every trajectory once"
+    );
+    let answered = counter(&dir, "labeller", "labels");
+    assert!(answered > 0);
+    assert_eq!(
+        counter(&dir, "selector", "labels"),
+        answered,
+        "every label reached the selector once"
+    );
+    assert_eq!(counter(&dir, "selector", "unknown_labels"), 0);
+    assert_eq!(counter(&dir, "rollout-0", "dropped_trajectories"), 0);
+}
+
+#[test]
+fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
+    let (_t, dir) = tempdir();
+    let child = start_run(&dir, &["run.timesteps=20000"]);
+    for victim in ["rollout-0", "learner"] {
+        wait_until(Duration::from_secs(60), "episodes before the kill", || {
+            dir.join("status/rollout-0.json").exists()
+                && counter(&dir, "rollout-0", "episodes") >= 30
+        });
+        let pid = status(&dir, victim).pid;
+        kill9(pid);
+        wait_until(Duration::from_secs(30), "the restart", || {
+            read_json::<SupervisorStatus>(&dir.join("status/supervisor.json")).is_ok_and(|s| {
+                s.actors
+                    .iter()
+                    .any(|a| a.name == victim && a.restarts >= 1 && a.pid != pid && a.pid != 0)
+            })
+        });
+    }
+    let (ok, out) = wait_with_timeout(child, Duration::from_secs(180));
+    assert!(ok, "{out}");
+    assert!(
+        summary(&dir)["to_success"].is_object(),
+        "not solved after the kills: {}",
+        summary(&dir)
+    );
+    assert!(
+        huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
+        "a killed actor's shared memory was left behind"
+    );
+}
+
+#[test]
+fn killing_the_supervisor_leaves_no_actor_running() {
+    let (_t, dir) = tempdir();
+    let mut child = start_run(
+        &dir,
+        &["run.timesteps=1000000", "run.stop_on_success=false"],
+    );
+    wait_until(Duration::from_secs(60), "all actors", || {
+        read_actor_statuses(&dir).len() >= 4
+    });
+    let pids: Vec<u32> = read_actor_statuses(&dir).values().map(|s| s.pid).collect();
+    kill9(child.id());
+    child.wait().unwrap();
+    wait_until(Duration::from_secs(5), "the actors to exit", || {
+        pids.iter().all(|p| !alive(*p))
+    });
+}
+
+#[test]
+fn a_crashed_runs_shared_memory_is_removed_by_the_next_start() {
+    let (_t, dir) = tempdir();
+    let mut child = start_run(
+        &dir,
+        &["run.timesteps=1000000", "run.stop_on_success=false"],
+    );
+    wait_until(Duration::from_secs(60), "all actors", || {
+        read_actor_statuses(&dir).len() >= 4
+    });
+    // SIGKILL everything at once: nobody gets to clean up.
+    let pids: Vec<u32> = read_actor_statuses(&dir).values().map(|s| s.pid).collect();
+    kill9(child.id());
+    pids.iter().for_each(|p| kill9(*p));
+    child.wait().unwrap();
+    wait_until(Duration::from_secs(5), "the actors to die", || {
+        pids.iter().all(|p| !alive(*p))
+    });
+    let crashed = run_id(&dir);
+    assert!(
+        !huge_ipc::leftover_files(&crashed).is_empty(),
+        "a SIGKILLed run should leave files for this test to mean anything"
+    );
+    let (_t2, next) = tempdir();
+    let (ok, out) = wait_with_timeout(
+        start_run(&next, &["run.timesteps=300", "run.stop_on_success=false"]),
+        Duration::from_secs(60),
+    );
+    assert!(ok, "{out}");
+    let log = std::fs::read_to_string(next.join("logs/supervisor.log")).unwrap_or_default();
+    assert!(
+        huge_ipc::leftover_files(&crashed).is_empty(),
+        "left: {:?}\n{log}",
+        huge_ipc::leftover_files(&crashed)
+    );
+    assert!(huge_ipc::leftover_files(&run_id(&next)).is_empty());
+}
+
+#[test]
+fn a_labeller_can_attach_answer_detach_and_attach_again() {
+    let (_t, dir) = tempdir();
+    let child = start_run(
+        &dir,
+        &[
+            "pipeline.labels=\"people\"",
+            "pipeline.query_timeout_s=0.5",
+            "run.timesteps=8000",
+            "run.stop_on_success=false",
+        ],
+    );
+    wait_until(Duration::from_secs(60), "the selector", || {
+        dir.join("status/selector.json").exists()
+    });
+    let attach = || {
+        Command::new(env!("CARGO_BIN_EXE_huge"))
+            .args([
+                "label",
+                "--run",
+                dir.to_str().unwrap(),
+                "--name",
+                "tester",
+                "--max-labels",
+                "20",
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (ok, out) = wait_with_timeout(attach(), Duration::from_secs(60));
+    assert!(ok, "first attach: {out}");
+    let first = counter(&dir, "selector", "labels");
+    assert!(
+        first >= 20,
+        "the selector got {first} labels from the first visit"
+    );
+    let (ok, out) = wait_with_timeout(attach(), Duration::from_secs(60));
+    assert!(ok, "second attach: {out}");
+    let (ok, out) = wait_with_timeout(child, Duration::from_secs(120));
+    assert!(ok, "{out}");
+    let total = counter(&dir, "selector", "labels");
+    assert!(
+        total >= first + 20,
+        "labels after re-attaching: {total} (first visit {first})"
+    );
+    assert!(
+        counter(&dir, "selector", "timed_out") > 0,
+        "with nobody attached, queries must expire"
+    );
+}
