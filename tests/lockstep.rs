@@ -204,3 +204,39 @@ fn horizon_accounting_charges_the_horizon_per_episode_like_the_papers_code() {
         "and trains no selector"
     );
 }
+
+#[test]
+fn every_shipped_config_checks_and_runs_a_few_episodes() {
+    let configs = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs")).unwrap();
+    let mut names = Vec::new();
+    for entry in configs {
+        let path = entry.unwrap().path();
+        let overrides: Vec<String> = [
+            "learner.hidden=[16]",
+            "selector.hidden=[16]",
+            "selector.steps_per_round=5",
+            "learner.updates_per_episode=2",
+            "run.timesteps=300",
+            "eval.every_episodes=5",
+            "eval.episodes=1",
+            "rollout.random_episodes=2",
+            "labels.every_episodes=1",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let config = RunConfig::load(&path, &overrides).unwrap_or_else(|e| panic!("{e}"));
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = RunDir::create(&dir.path().join("r")).unwrap();
+        let outcome =
+            run_lockstep(&config, 0, &run_dir, &AtomicBool::new(false), &mut Silent).unwrap();
+        assert!(
+            outcome.rows.last().unwrap().timesteps >= 300,
+            "{}",
+            path.display()
+        );
+        names.push(config.env.name());
+    }
+    names.sort();
+    assert_eq!(names, ["four_rooms", "maze", "pusher"]);
+}

@@ -5,6 +5,8 @@
 //! `--set key=value` overrides go through the same checks as the file.
 
 use huge_envs::four_rooms::FourRoomsParams;
+use huge_envs::maze::MazeParams;
+use huge_envs::pusher::PusherParams;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -54,12 +56,16 @@ pub struct RunConfig {
 #[serde(tag = "name", rename_all = "snake_case")]
 pub enum EnvConfig {
     FourRooms(FourRoomsParams),
+    Maze(MazeParams),
+    Pusher(PusherParams),
 }
 
 impl EnvConfig {
     pub fn name(&self) -> &'static str {
         match self {
             EnvConfig::FourRooms(_) => "four_rooms",
+            EnvConfig::Maze(_) => "maze",
+            EnvConfig::Pusher(_) => "pusher",
         }
     }
 
@@ -68,6 +74,12 @@ impl EnvConfig {
             EnvConfig::FourRooms(p) => Box::new(
                 huge_envs::four_rooms::FourRooms::new(p.clone()).expect("validated params"),
             ),
+            EnvConfig::Maze(p) => {
+                Box::new(huge_envs::maze::Maze::new(p.clone()).expect("validated params"))
+            }
+            EnvConfig::Pusher(p) => {
+                Box::new(huge_envs::pusher::Pusher::new(p.clone()).expect("validated params"))
+            }
         }
     }
 }
@@ -369,12 +381,15 @@ impl RunConfig {
                 ))
             }
         }
-        match &self.env {
-            EnvConfig::FourRooms(p) => p.validate().map_err(|e| match e.split_once(": ") {
-                Some((field, message)) => (format!("env.{field}"), message.to_owned()),
-                None => ("env".to_owned(), e),
-            })?,
-        }
+        let checked = match &self.env {
+            EnvConfig::FourRooms(p) => p.validate(),
+            EnvConfig::Maze(p) => p.validate(),
+            EnvConfig::Pusher(p) => p.validate(),
+        };
+        checked.map_err(|e| match e.split_once(": ") {
+            Some((field, message)) => (format!("env.{field}"), message.to_owned()),
+            None => ("env".to_owned(), e),
+        })?;
         at_least("run.timesteps", self.run.timesteps, 1)?;
         probability("run.success_threshold", self.run.success_threshold as f64)?;
         let r = &self.rollout;
