@@ -323,3 +323,71 @@ fn a_labeller_can_attach_answer_detach_and_attach_again() {
         "with nobody attached, queries must expire"
     );
 }
+
+#[test]
+fn ctrl_c_stops_the_run_cleanly_with_a_summary_a_checkpoint_and_no_shared_memory_left() {
+    let (_t, dir) = tempdir();
+    let child = start_run(
+        &dir,
+        &["run.timesteps=1000000", "run.stop_on_success=false"],
+    );
+    wait_until(Duration::from_secs(60), "some episodes", || {
+        dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "episodes") >= 20
+    });
+    // SAFETY: kill(2) on the supervisor this test started.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
+    assert!(ok, "{out}");
+    assert!(out.contains("interrupted"), "{out}");
+    assert!(dir.join("summary.json").is_file());
+    assert!(dir.join("checkpoints/policy.safetensors").is_file());
+    assert!(
+        huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
+        "{:?}",
+        huge_ipc::leftover_files(&run_id(&dir))
+    );
+}
+
+#[test]
+fn an_actor_that_stops_sending_heartbeats_is_restarted_as_hung() {
+    let (_t, dir) = tempdir();
+    let child = start_run(
+        &dir,
+        &[
+            "run.timesteps=1000000",
+            "run.stop_on_success=false",
+            "pipeline.hung_after_s=1.5",
+        ],
+    );
+    wait_until(Duration::from_secs(60), "the labeller", || {
+        dir.join("status/labeller.json").exists()
+    });
+    let pid = status(&dir, "labeller").pid;
+    // SAFETY: kill(2) on an actor of the run this test started. A stopped process is alive
+    // but silent: exactly a hang.
+    unsafe {
+        libc::kill(pid as i32, libc::SIGSTOP);
+    }
+    wait_until(
+        Duration::from_secs(30),
+        "the hung labeller's restart",
+        || {
+            read_json::<SupervisorStatus>(&dir.join("status/supervisor.json")).is_ok_and(|s| {
+                s.actors
+                    .iter()
+                    .any(|a| a.name == "labeller" && a.restarts >= 1 && a.pid != pid && a.pid != 0)
+            })
+        },
+    );
+    assert!(
+        !alive(pid),
+        "the hung process must be gone, not left stopped"
+    );
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
+    assert!(ok, "{out}");
+}
