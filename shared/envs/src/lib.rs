@@ -5,12 +5,15 @@
 //! states from the replay buffer, not live ones). The goal space is a contiguous slice of the
 //! observation ([`EnvSpec::goal_range`]).
 //!
-//! Stepping allocates nothing: observations are written into caller-owned buffers. (The pusher's
-//! physics engine, rapier, allocates a little inside each of its steps; see [`pusher`].)
+//! Stepping allocates nothing: observations are written into caller-owned buffers. (The physics
+//! engine of the pusher, block stacking and Bandu, rapier, allocates a little inside each of its
+//! steps, and the 3D benchmarks rebuild their physics world at reset; see [`pusher`] and
+//! [`pick_place`].)
 
 pub mod four_rooms;
 pub mod geometry;
 pub mod maze;
+pub mod pick_place;
 pub mod pusher;
 pub mod render;
 

@@ -277,6 +277,55 @@ pub fn fill_rects(
     }
 }
 
+/// The closed path through world points `points` (`None` for fewer than 3).
+fn polygon_path(view: &WorldView, points: &[[f32; 2]]) -> Option<tiny_skia::Path> {
+    if points.len() < 3 {
+        return None;
+    }
+    let mut builder = PathBuilder::new();
+    for (i, &p) in points.iter().enumerate() {
+        let q = view.to_pixel(p);
+        if i == 0 {
+            builder.move_to(q[0], q[1]);
+        } else {
+            builder.line_to(q[0], q[1]);
+        }
+    }
+    builder.close();
+    builder.finish()
+}
+
+/// Fills the polygon through world points `points` (non-zero winding; at least 3 points).
+pub fn fill_polygon(canvas: &mut Pixmap, view: &WorldView, points: &[[f32; 2]], rgb: [u8; 3]) {
+    if let Some(path) = polygon_path(view, points) {
+        canvas.fill_path(
+            &path,
+            &paint(rgb),
+            FillRule::Winding,
+            Transform::identity(),
+            None,
+        );
+    }
+}
+
+/// Strokes the outline of the polygon through world points `points` with a line `width_px`
+/// pixels wide.
+pub fn stroke_polygon(
+    canvas: &mut Pixmap,
+    view: &WorldView,
+    points: &[[f32; 2]],
+    width_px: f32,
+    rgb: [u8; 3],
+) {
+    if let Some(path) = polygon_path(view, points) {
+        let stroke = Stroke {
+            width: width_px,
+            ..Stroke::default()
+        };
+        canvas.stroke_path(&path, &paint(rgb), &stroke, Transform::identity(), None);
+    }
+}
+
 /// Copies a 64x64 canvas into `out`, composited over white (alpha dropped).
 ///
 /// # Panics

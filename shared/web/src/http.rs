@@ -1,0 +1,717 @@
+//! The HTTP side: axum routes, the token check, the pool and the store behind one lock.
+
+use crate::pool::{Incoming, Pool, Refusal};
+use crate::run::{read_run_stats, write_status, RunStats};
+use crate::store::{answer_name, export_rows, parse_answer, ExportFormat, LabelRecord, Store};
+use crate::transport::{spawn_transport_thread, Renderer, TransportCounters, TransportFactory};
+use crate::{Stopper, WebOptions, MAX_BODY_BYTES};
+use anyhow::Result;
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{DefaultBodyLimit, Path, Query, Request, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use huge_envs::Env;
+use huge_protocol::{Answer, Label};
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::collections::HashMap;
+use std::future::IntoFuture;
+use std::net::SocketAddr;
+use std::sync::atomic::Ordering::Relaxed;
+use std::sync::mpsc::Sender;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+const PAGE: &str = include_str!("page.html");
+
+/// A 4xx/5xx with a JSON body `{"error": message}`.
+#[derive(Debug)]
+pub(crate) struct ApiError {
+    status: StatusCode,
+    message: String,
+}
+
+impl ApiError {
+    fn new(status: StatusCode, message: impl Into<String>) -> ApiError {
+        ApiError {
+            status,
+            message: message.into(),
+        }
+    }
+    fn bad(message: impl Into<String>) -> ApiError {
+        ApiError::new(StatusCode::BAD_REQUEST, message)
+    }
+    fn internal(e: impl std::fmt::Display) -> ApiError {
+        tracing::error!("{e:#}");
+        ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, format!("{e:#}"))
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let mut response = (self.status, Json(json!({ "error": self.message }))).into_response();
+        if self.status == StatusCode::UNAUTHORIZED {
+            response
+                .headers_mut()
+                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+        }
+        response
+    }
+}
+
+fn refusal(query_id: u64, why: Refusal, answer_time: Duration) -> ApiError {
+    let secs = answer_time.as_secs_f64();
+    match why {
+        Refusal::Unknown => ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!("unknown question {query_id}: ask GET /api/next for one"),
+        ),
+        Refusal::AlreadyAnswered => ApiError::new(
+            StatusCode::CONFLICT,
+            format!("you already answered question {query_id}; the first answer stands"),
+        ),
+        Refusal::AnsweredByOthers => ApiError::new(
+            StatusCode::CONFLICT,
+            format!("question {query_id} is already answered"),
+        ),
+        Refusal::Expired => ApiError::new(
+            StatusCode::GONE,
+            format!("question {query_id} expired: training went on without it"),
+        ),
+        Refusal::LeaseRanOut => ApiError::new(
+            StatusCode::GONE,
+            format!(
+                "your time for question {query_id} ran out ({secs:.0} s); it was recorded as \
+                 timed out and went back to the pool"
+            ),
+        ),
+        Refusal::NotYours => ApiError::new(
+            StatusCode::CONFLICT,
+            format!("question {query_id} is not handed out to you: ask GET /api/next first"),
+        ),
+    }
+}
+
+/// What the lock protects: the pool and the store change together.
+pub(crate) struct Inner {
+    pub(crate) store: Store,
+    pub(crate) pool: Pool,
+    labels: Option<Sender<Label>>,
+    annotator_counts: HashMap<String, u64>,
+    pub(crate) answers: u64,
+    pub(crate) timed_out: u64,
+    pub(crate) published: u64,
+}
+
+impl Inner {
+    /// Ends leases that ran out and stores them (and expired questions) as timed out.
+    fn sweep(&mut self, now: Instant, run_id: &str) {
+        for t in self.pool.sweep(now) {
+            let q = &t.incoming.query;
+            let record = LabelRecord {
+                query_id: q.id,
+                answer: Answer::TimedOut,
+                annotator: t.annotator.clone(),
+                response_s: t.response_s,
+                goal: q.goal.clone(),
+                left: q.left.clone(),
+                right: q.right.clone(),
+                policy_version: q.policy_version,
+                selector_version: q.selector_version,
+                oracle: t.incoming.oracle,
+                published: false,
+                run_id: run_id.to_owned(),
+            };
+            match self.store.insert(&record) {
+                Ok(_) => self.timed_out += 1,
+                Err(e) => tracing::error!(query = q.id, "storing a timed-out turn: {e:#}"),
+            }
+        }
+    }
+
+    fn annotator_count(&mut self, name: &str) -> u64 {
+        if let Some(n) = self.annotator_counts.get(name) {
+            return *n;
+        }
+        let n = self.store.annotator_count(name).unwrap_or(0);
+        self.annotator_counts.insert(name.to_owned(), n);
+        n
+    }
+}
+
+pub(crate) struct Shared {
+    inner: Mutex<Inner>,
+    options: WebOptions,
+    description: String,
+    stats: Mutex<RunStats>,
+    counters: Arc<TransportCounters>,
+    stopper: Stopper,
+    started_unix: f64,
+    addr: SocketAddr,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn image_url(&self, query_id: u64, which: &str) -> String {
+        match &self.options.token {
+            Some(t) => format!("/api/image/{query_id}/{which}.png?token={t}"),
+            None => format!("/api/image/{query_id}/{which}.png"),
+        }
+    }
+
+    fn run_stats(&self, inner: &Inner) -> (u64, Option<f64>) {
+        let stats = self.stats.lock().map(|s| s.clone()).unwrap_or_default();
+        (stats.total_labels.unwrap_or(inner.published), stats.success)
+    }
+
+    /// One heartbeat: sweep, the run's numbers, the status file, the stop file.
+    fn beat(&self) {
+        let now = Instant::now();
+        let snapshot = {
+            let mut inner = self.lock();
+            inner.sweep(now, &self.options.run_id);
+            json!({
+                "labels": inner.published,
+                "answers": inner.answers,
+                "timed_out": inner.timed_out,
+                "pending": inner.pool.len(),
+                "leases": inner.pool.leases(),
+            })
+        };
+        let Some(run_dir) = &self.options.run_dir else {
+            return;
+        };
+        let stats = read_run_stats(run_dir);
+        if let Ok(mut s) = self.stats.lock() {
+            *s = stats;
+        }
+        let counters = json!({
+            "labels": snapshot["labels"],
+            "answers": snapshot["answers"],
+            "timed_out": snapshot["timed_out"],
+            "queries": self.counters.queries.load(Relaxed),
+            "published": self.counters.published.load(Relaxed),
+        });
+        let values = json!({
+            "pending_queries": snapshot["pending"],
+            "leases": snapshot["leases"],
+            "port": self.addr.port(),
+        });
+        if let Err(e) = write_status(
+            run_dir,
+            &self.options.status_name,
+            self.started_unix,
+            counters,
+            values,
+        ) {
+            tracing::warn!("writing the status file: {e:#}");
+        }
+        if run_dir.join("control").join("stop").exists() {
+            tracing::info!("the run asked its labellers to stop");
+            self.stopper.stop();
+        }
+    }
+}
+
+pub(crate) struct Server {
+    shared: Arc<Shared>,
+    transport: TransportFactory,
+    renderer: Renderer,
+    labels_rx: std::sync::mpsc::Receiver<Label>,
+}
+
+impl Server {
+    pub(crate) fn new(
+        options: WebOptions,
+        env: Box<dyn Env>,
+        store: Store,
+        transport: TransportFactory,
+        stopper: Stopper,
+        addr: SocketAddr,
+    ) -> Result<Server> {
+        let (labels_tx, labels_rx) = std::sync::mpsc::channel();
+        let published = store.published_count()?;
+        let pool = Pool::new(
+            options.overlap,
+            options.answer_time,
+            options.lease_margin,
+            options.query_expiry,
+        );
+        let description = env.spec().description.to_owned();
+        let stats = options
+            .run_dir
+            .as_deref()
+            .map(read_run_stats)
+            .unwrap_or_default();
+        let renderer = Renderer {
+            env,
+            png_scale: options.png_scale,
+            oracle: options.oracle,
+        };
+        let shared = Arc::new(Shared {
+            inner: Mutex::new(Inner {
+                store,
+                pool,
+                labels: Some(labels_tx),
+                annotator_counts: HashMap::new(),
+                answers: 0,
+                timed_out: 0,
+                published,
+            }),
+            options,
+            description,
+            stats: Mutex::new(stats),
+            counters: Arc::new(TransportCounters::default()),
+            stopper,
+            started_unix: crate::run::now_unix(),
+            addr,
+        });
+        Ok(Server {
+            shared,
+            transport,
+            renderer,
+            labels_rx,
+        })
+    }
+
+    /// Serves until stopped; then publishes what is stored and not yet sent, and returns.
+    pub(crate) fn run(
+        self,
+        runtime: tokio::runtime::Runtime,
+        listener: tokio::net::TcpListener,
+    ) -> Result<()> {
+        let Server {
+            shared,
+            transport,
+            renderer,
+            labels_rx,
+        } = self;
+        let (incoming_tx, mut incoming_rx) = tokio::sync::mpsc::unbounded_channel::<Incoming>();
+        let stopper = shared.stopper.clone();
+        let transport_thread = spawn_transport_thread(
+            transport,
+            renderer,
+            incoming_tx,
+            labels_rx,
+            shared.counters.clone(),
+            shared.options.transport_poll,
+            move || stopper.stop(),
+        )?;
+        let app = router(shared.clone());
+        let served = runtime.block_on(async {
+            let ingest = {
+                let shared = shared.clone();
+                tokio::spawn(async move {
+                    while let Some(incoming) = incoming_rx.recv().await {
+                        shared.lock().pool.insert(incoming);
+                    }
+                })
+            };
+            let heartbeat = {
+                let shared = shared.clone();
+                let mut stop = shared.stopper.0.subscribe();
+                tokio::spawn(async move {
+                    loop {
+                        let s = shared.clone();
+                        let _ = tokio::task::spawn_blocking(move || s.beat()).await;
+                        let stopped = stop.wait_for(|s| *s);
+                        if tokio::time::timeout(shared.options.heartbeat, stopped)
+                            .await
+                            .is_ok()
+                        {
+                            break;
+                        }
+                    }
+                })
+            };
+            let mut stop = shared.stopper.0.subscribe();
+            let mut stop2 = shared.stopper.0.subscribe();
+            let server = tokio::spawn(
+                axum::serve(listener, app)
+                    .with_graceful_shutdown(async move {
+                        let _ = stop.wait_for(|s| *s).await;
+                    })
+                    .into_future(),
+            );
+            let _ = stop2.wait_for(|s| *s).await;
+            // In-flight requests finish; connections that linger are cut after 3 s.
+            let served = match tokio::time::timeout(Duration::from_secs(3), server).await {
+                Ok(Ok(result)) => result.map_err(anyhow::Error::from),
+                Ok(Err(e)) => Err(anyhow::anyhow!("the HTTP server failed: {e}")),
+                Err(_) => Ok(()),
+            };
+            let _ = heartbeat.await;
+            ingest.abort();
+            served
+        });
+        // No more answers: closing the label channel lets the transport thread publish what
+        // is left and end.
+        shared.lock().labels = None;
+        runtime.shutdown_timeout(Duration::from_secs(1));
+        let transported = match transport_thread.join() {
+            Ok(r) => r,
+            Err(_) => Err(anyhow::anyhow!("the transport thread panicked")),
+        };
+        shared.beat();
+        served?;
+        transported
+    }
+}
+
+fn router(shared: Arc<Shared>) -> Router {
+    Router::new()
+        .route("/", get(page))
+        .route("/index.html", get(page))
+        .route("/api/next", get(next))
+        .route("/api/answer", post(answer))
+        .route("/api/image/{query_id}/{file}", get(image))
+        .route("/api/status", get(status))
+        .route("/export.csv", get(export_csv))
+        .route("/export.json", get(export_json))
+        .fallback(not_found)
+        .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(axum::middleware::from_fn_with_state(shared.clone(), auth))
+        .with_state(shared)
+}
+
+/// The request's token: `?token=`, `X-Huge-Token`, or `Authorization: Bearer`.
+fn presented_token<'a>(query: Option<&'a str>, headers: &'a HeaderMap) -> Option<&'a str> {
+    if let Some(q) = query {
+        for pair in q.split('&') {
+            if let Some(v) = pair.strip_prefix("token=") {
+                return Some(v);
+            }
+        }
+    }
+    if let Some(v) = headers.get("x-huge-token").and_then(|v| v.to_str().ok()) {
+        return Some(v.trim());
+    }
+    headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim)
+}
+
+fn same(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+async fn auth(State(shared): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+    if let Some(expected) = &shared.options.token {
+        let given = presented_token(request.uri().query(), request.headers());
+        if !given.is_some_and(|g| same(g.as_bytes(), expected.as_bytes())) {
+            return ApiError::new(
+                StatusCode::UNAUTHORIZED,
+                "missing or wrong access token: open the URL the labeller printed \
+                 (it ends in ?token=...), or send an X-Huge-Token header",
+            )
+            .into_response();
+        }
+    }
+    next.run(request).await
+}
+
+async fn page() -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, "text/html; charset=utf-8"),
+            (header::CACHE_CONTROL, "no-store"),
+        ],
+        PAGE,
+    )
+        .into_response()
+}
+
+async fn not_found(request: Request) -> ApiError {
+    ApiError::new(
+        StatusCode::NOT_FOUND,
+        format!("no such page: {} {}", request.method(), request.uri().path()),
+    )
+}
+
+/// A name or token that identifies an annotator: 1 to 64 letters, digits, `-_.@+`.
+fn check_annotator(name: Option<&str>) -> Result<String, ApiError> {
+    let name = name
+        .map(str::trim)
+        .filter(|n| !n.is_empty())
+        .ok_or_else(|| ApiError::bad("missing annotator: say who answers, e.g. ?annotator=alice"))?;
+    let ok = name.chars().count() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_alphanumeric() || "-_.@+".contains(c));
+    if !ok {
+        return Err(ApiError::bad(format!(
+            "annotator `{name}`: use 1 to 64 letters, digits or - _ . @ +"
+        )));
+    }
+    Ok(name.to_owned())
+}
+
+async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T, ApiError> + Send + 'static,
+) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(ApiError::internal)?
+}
+
+#[derive(Deserialize)]
+struct NextParams {
+    annotator: Option<String>,
+}
+
+async fn next(
+    State(shared): State<Arc<Shared>>,
+    params: Result<Query<NextParams>, QueryRejection>,
+) -> Result<Json<Value>, ApiError> {
+    let Query(params) = params.map_err(|e| ApiError::bad(e.body_text()))?;
+    let annotator = check_annotator(params.annotator.as_deref())?;
+    blocking(move || {
+        let now = Instant::now();
+        let mut inner = shared.lock();
+        inner.sweep(now, &shared.options.run_id);
+        let handout = inner.pool.lease(&annotator, now);
+        let count = inner.annotator_count(&annotator);
+        let (total, success) = shared.run_stats(&inner);
+        let mut body = json!({
+            "query_id": null,
+            "lease_s": null,
+            "goal_png": null,
+            "left_png": null,
+            "right_png": null,
+            "description": shared.description,
+            "annotator": annotator,
+            "annotator_count": count,
+            "total_labels": total,
+            "success": success,
+            "pending": inner.pool.len(),
+        });
+        if let Some(h) = handout {
+            let id = h.query_id;
+            body["query_id"] = json!(id);
+            body["lease_s"] = json!((h.answer_s * 1000.0).round() / 1000.0);
+            body["resumed"] = json!(h.resumed);
+            body["goal_png"] = json!(shared.image_url(id, "goal"));
+            body["left_png"] = json!(shared.image_url(id, "left"));
+            body["right_png"] = json!(shared.image_url(id, "right"));
+            if let Some(q) = inner.pool.get(id) {
+                body["policy_version"] = json!(q.query.policy_version);
+                body["selector_version"] = json!(q.query.selector_version);
+            }
+        }
+        Ok(Json(body))
+    })
+    .await
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AnswerBody {
+    query_id: u64,
+    annotator: String,
+    answer: String,
+}
+
+async fn answer(
+    State(shared): State<Arc<Shared>>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Json<Value>, ApiError> {
+    let body = body.map_err(|e| {
+        let status = e.status();
+        if status == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::new(
+                status,
+                format!("request body too large: at most {MAX_BODY_BYTES} bytes"),
+            )
+        } else {
+            ApiError::new(status, format!("could not read the request body: {}", e.body_text()))
+        }
+    })?;
+    let body: AnswerBody = serde_json::from_slice(&body).map_err(|e| {
+        ApiError::bad(format!(
+            "malformed JSON: {e}; expected {{\"query_id\": N, \"annotator\": \"NAME\", \
+             \"answer\": \"left\" | \"right\" | \"dont_know\"}}"
+        ))
+    })?;
+    let annotator = check_annotator(Some(&body.annotator))?;
+    let answer = parse_answer(&body.answer).ok_or_else(|| {
+        ApiError::bad(format!(
+            "answer `{}`: expected left, right or dont_know (timed_out: the countdown ran out)",
+            body.answer
+        ))
+    })?;
+    let query_id = body.query_id;
+    blocking(move || {
+        let now = Instant::now();
+        let mut inner = shared.lock();
+        inner.sweep(now, &shared.options.run_id);
+        let accepted = inner
+            .pool
+            .check(query_id, &annotator, answer, now)
+            .map_err(|why| refusal(query_id, why, shared.options.answer_time))?;
+        let q = &accepted.incoming.query;
+        let record = LabelRecord {
+            query_id,
+            answer,
+            annotator: Some(annotator.clone()),
+            response_s: Some(accepted.response_s),
+            goal: q.goal.clone(),
+            left: q.left.clone(),
+            right: q.right.clone(),
+            policy_version: q.policy_version,
+            selector_version: q.selector_version,
+            oracle: accepted.incoming.oracle,
+            published: accepted.publish,
+            run_id: shared.options.run_id.clone(),
+        };
+        // Durable first: the row is on disk before anyone hears of the label.
+        inner.store.insert(&record).map_err(|e| {
+            ApiError::internal(format!("could not store the label (nothing was published): {e:#}"))
+        })?;
+        inner.pool.record(query_id, &annotator, answer);
+        if answer == Answer::TimedOut {
+            inner.timed_out += 1;
+        } else {
+            inner.answers += 1;
+            *inner.annotator_counts.entry(annotator.clone()).or_insert(0) += 1;
+        }
+        let mut published = false;
+        if accepted.publish {
+            inner.published += 1;
+            published = match &inner.labels {
+                Some(tx) => tx.send(Label { query_id, answer }).is_ok(),
+                None => false,
+            };
+            if !published {
+                tracing::error!(query_id, "label stored but the transport is gone");
+            }
+        }
+        let count = inner.annotator_count(&annotator);
+        let (total, success) = shared.run_stats(&inner);
+        Ok(Json(json!({
+            "stored": true,
+            "published": published,
+            "query_id": query_id,
+            "answer": answer_name(answer),
+            "annotator": annotator,
+            "annotator_count": count,
+            "total_labels": total,
+            "success": success,
+            "oracle_agrees": record.oracle_agrees(),
+        })))
+    })
+    .await
+}
+
+async fn image(
+    State(shared): State<Arc<Shared>>,
+    path: Result<Path<(String, String)>, axum::extract::rejection::PathRejection>,
+) -> Result<Response, ApiError> {
+    let Path((id, file)) = path.map_err(|e| ApiError::bad(e.body_text()))?;
+    let query_id: u64 = id
+        .parse()
+        .map_err(|_| ApiError::bad(format!("question id `{id}` is not a number")))?;
+    let which = file.strip_suffix(".png").unwrap_or("");
+    let inner = shared.lock();
+    let images = inner.pool.images(query_id).ok_or_else(|| {
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!("no images for question {query_id}: unknown, answered or expired"),
+        )
+    })?;
+    let png = match which {
+        "left" => images.left.clone(),
+        "right" => images.right.clone(),
+        "goal" => images.goal.clone(),
+        _ => {
+            return Err(ApiError::new(
+                StatusCode::NOT_FOUND,
+                format!("no image `{file}`: expected left.png, right.png or goal.png"),
+            ))
+        }
+    };
+    drop(inner);
+    Ok((
+        [
+            (header::CONTENT_TYPE, "image/png"),
+            (header::CACHE_CONTROL, "no-store"),
+        ],
+        png.as_ref().clone(),
+    )
+        .into_response())
+}
+
+async fn status(State(shared): State<Arc<Shared>>) -> Result<Json<Value>, ApiError> {
+    blocking(move || {
+        let mut inner = shared.lock();
+        inner.sweep(Instant::now(), &shared.options.run_id);
+        let (total, success) = shared.run_stats(&inner);
+        Ok(Json(json!({
+            "description": shared.description,
+            "pending": inner.pool.len(),
+            "leases": inner.pool.leases(),
+            "stored": inner.store.count().map_err(ApiError::internal)?,
+            "answers": inner.answers,
+            "timed_out": inner.timed_out,
+            "published": inner.published,
+            "queries_received": shared.counters.queries.load(Relaxed),
+            "total_labels": total,
+            "success": success,
+            "overlap": shared.options.overlap,
+            "answer_s": shared.options.answer_time.as_secs_f64(),
+        })))
+    })
+    .await
+}
+
+async fn export_in(shared: Arc<Shared>, format: ExportFormat) -> Result<Response, ApiError> {
+    let text = blocking(move || {
+        let rows = shared.lock().store.all().map_err(ApiError::internal)?;
+        Ok(export_rows(&rows, format))
+    })
+    .await?;
+    let (kind, name) = match format {
+        ExportFormat::Csv => ("text/csv; charset=utf-8", "labels.csv"),
+        ExportFormat::Json => ("application/json", "labels.json"),
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, kind.to_owned()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("inline; filename=\"{name}\""),
+            ),
+        ],
+        text,
+    )
+        .into_response())
+}
+
+async fn export_csv(State(shared): State<Arc<Shared>>) -> Result<Response, ApiError> {
+    export_in(shared, ExportFormat::Csv).await
+}
+
+async fn export_json(State(shared): State<Arc<Shared>>) -> Result<Response, ApiError> {
+    export_in(shared, ExportFormat::Json).await
+}
+
+/// Percent-encodes a query parameter's value.
+pub(crate) fn url_encode(text: &str) -> String {
+    let mut out = String::new();
+    for b in text.bytes() {
+        if b.is_ascii_alphanumeric() || b"-_.~".contains(&b) {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out
+}

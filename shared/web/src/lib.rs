@@ -1,0 +1,224 @@
+//! The web labeller: people answer "which of these two states is closer to the goal?" from a
+//! browser (a computer or a phone), several at once, while a job trains.
+//!
+//! ```text
+//!  selector trainer --queries--> [transport thread] --Incoming--> [HTTP side: pool + SQLite]
+//!                                 (iceoryx2 ports)                   |  GET /api/next, POST /api/answer
+//!  selector trainer <--labels--- [transport thread] <--Label-------- +  (after the commit)
+//! ```
+//!
+//! - `huge label --web --run runs/NAME` ([`serve`]) joins the run and serves the page on
+//!   127.0.0.1:8080 (`--bind`); any address but loopback needs `--token`.
+//! - Each question goes to one annotator at a time (or `overlap` of them), for 30 s of answer
+//!   time plus a margin ([`pool`]); a lease that runs out is stored as `timed_out` and the
+//!   question returns to the pool.
+//! - Every answer is committed to `runs/NAME/labels.sqlite` (WAL, `synchronous = FULL`)
+//!   before it is acknowledged and before it is published ([`store`]); only the first answer
+//!   per question is published.
+//! - The message side is a [`Transport`] on its own thread (iceoryx2 ports are not `Send`):
+//!   [`IpcTransport`] in a run, [`MemoryTransport`] in tests.
+//!
+//! HTTP interface (JSON unless said otherwise; with a token, every request carries it as
+//! `?token=`, an `X-Huge-Token` header or `Authorization: Bearer`, else 401):
+//!
+//! | request | answer |
+//! |---|---|
+//! | `GET /` | the page (`/?annotator=alice`) |
+//! | `GET /api/next?annotator=NAME` | `{query_id, lease_s, goal_png, left_png, right_png, description, annotator_count, total_labels, success}`; `query_id` null when nothing waits |
+//! | `POST /api/answer` `{query_id, annotator, answer}` | `{stored: true, published, ...}`; `answer` is `left`, `right`, `dont_know` (or `timed_out`: the page's countdown ran out) |
+//! | `GET /api/image/{query_id}/{left,right,goal}.png` | the 64x64 render, scaled up (nearest neighbour) |
+//! | `GET /api/status` | pool, counters, the run's labels and success |
+//! | `GET /export.csv`, `GET /export.json` | every stored row ([`export`]) |
+//!
+//! Bad requests (unknown or expired question, a second answer, malformed JSON, a body over
+//! 16 KiB) get a 4xx with `{"error": "..."}` and change nothing.
+
+mod http;
+pub mod pool;
+mod run;
+pub mod store;
+pub mod transport;
+
+pub use run::{check_bind, read_run_stats, run_id, serve, RunStats, ServeOptions};
+pub use store::{export, ExportFormat, LabelRecord, Store, StoredLabel, DB_FILE};
+pub use transport::{
+    IpcTransport, MemoryHandle, MemoryTransport, Renderer, Transport, TransportFactory,
+};
+
+use anyhow::{Context, Result};
+use huge_envs::Env;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Largest request body accepted (bytes); a larger one gets 413.
+pub const MAX_BODY_BYTES: usize = 16 * 1024;
+
+/// How a web labeller runs.
+#[derive(Clone, Debug)]
+pub struct WebOptions {
+    /// Address to listen on; port 0 picks a free one ([`Labeller::addr`] tells which).
+    pub bind: SocketAddr,
+    /// Access token every request must carry; required on any address but loopback.
+    pub token: Option<String>,
+    /// Annotators per question (1: each question to one annotator; more: agreement).
+    pub overlap: usize,
+    /// Answer time an annotator gets (the countdown): 30 s.
+    pub answer_time: Duration,
+    /// Extra time before a lease ends (network, a slow tap): an answer within
+    /// `answer_time + lease_margin` is accepted.
+    pub lease_margin: Duration,
+    /// A question nobody holds leaves the pool this long after it arrived (the selector
+    /// trainer's `pipeline.query_timeout_s`); None keeps it until answered.
+    pub query_expiry: Option<Duration>,
+    /// The SQLite database (runs/NAME/labels.sqlite).
+    pub db_path: PathBuf,
+    /// The run directory: the run's labels and success are read from it, its `control/stop`
+    /// stops the labeller, and the heartbeat goes to `status/<status_name>.json`.
+    pub run_dir: Option<PathBuf>,
+    pub status_name: String,
+    pub heartbeat: Duration,
+    /// Pixels per render pixel of the PNGs.
+    pub png_scale: u32,
+    /// Compute the oracle's distances and store whether each answer agrees (simulation).
+    pub oracle: bool,
+    /// Stored with every row (query ids restart when a selector trainer restarts).
+    pub run_id: String,
+    /// Longest wait of the transport thread for queries before it looks for labels to send.
+    pub transport_poll: Duration,
+}
+
+impl WebOptions {
+    /// The defaults: 127.0.0.1:8080, no token, overlap 1, 30 s + 5 s leases, scale 4.
+    pub fn new(db_path: PathBuf) -> WebOptions {
+        WebOptions {
+            bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            token: None,
+            overlap: 1,
+            answer_time: Duration::from_secs(30),
+            lease_margin: Duration::from_secs(5),
+            query_expiry: None,
+            db_path,
+            run_dir: None,
+            status_name: "labeller-web".into(),
+            heartbeat: Duration::from_millis(500),
+            png_scale: 4,
+            oracle: true,
+            run_id: String::new(),
+            transport_poll: Duration::from_millis(50),
+        }
+    }
+}
+
+/// Asks a running labeller to stop; cheap to clone (a Ctrl-C handler keeps one).
+#[derive(Clone, Debug)]
+pub struct Stopper(Arc<tokio::sync::watch::Sender<bool>>);
+
+impl Stopper {
+    pub fn stop(&self) {
+        self.0.send_replace(true);
+    }
+
+    pub fn is_stopped(&self) -> bool {
+        *self.0.borrow()
+    }
+}
+
+/// A running web labeller: an HTTP server (tokio) and a transport thread.
+pub struct Labeller {
+    addr: SocketAddr,
+    token: Option<String>,
+    stopper: Stopper,
+    thread: Option<JoinHandle<Result<()>>>,
+}
+
+impl Labeller {
+    /// Checks the options, opens the database, binds the address and starts serving;
+    /// returns once requests are accepted.
+    pub fn start(
+        options: WebOptions,
+        env: Box<dyn Env>,
+        transport: TransportFactory,
+    ) -> Result<Labeller> {
+        check_bind(options.bind, options.token.as_deref())?;
+        let store = Store::open(&options.db_path)?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .max_blocking_threads(8)
+            .thread_name("web-http")
+            .enable_all()
+            .build()
+            .context("starting the HTTP runtime")?;
+        let listener = runtime
+            .block_on(tokio::net::TcpListener::bind(options.bind))
+            .with_context(|| format!("listening on {}", options.bind))?;
+        let addr = listener.local_addr()?;
+        let (stop_tx, _) = tokio::sync::watch::channel(false);
+        let stopper = Stopper(Arc::new(stop_tx));
+        let token = options.token.clone();
+        let server = http::Server::new(options, env, store, transport, stopper.clone(), addr)?;
+        let thread = std::thread::Builder::new()
+            .name("web-labeller".into())
+            .spawn(move || server.run(runtime, listener))
+            .context("starting the labeller thread")?;
+        Ok(Labeller {
+            addr,
+            token,
+            stopper,
+            thread: Some(thread),
+        })
+    }
+
+    /// The address it listens on (the real port when `bind` asked for port 0).
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The page's address for `annotator` (with the token, if any).
+    pub fn url(&self, annotator: Option<&str>) -> String {
+        let mut params = Vec::new();
+        if let Some(a) = annotator {
+            params.push(format!("annotator={}", http::url_encode(a)));
+        }
+        if let Some(t) = &self.token {
+            params.push(format!("token={t}"));
+        }
+        let query = if params.is_empty() {
+            String::new()
+        } else {
+            format!("?{}", params.join("&"))
+        };
+        format!("http://{}/{query}", self.addr)
+    }
+
+    pub fn stopper(&self) -> Stopper {
+        self.stopper.clone()
+    }
+
+    /// Asks it to stop: the server finishes the requests in flight, the labels already
+    /// stored are published, the last heartbeat is written.
+    pub fn stop(&self) {
+        self.stopper.stop();
+    }
+
+    /// Waits until it stopped (after [`Labeller::stop`], its stop file, or a transport
+    /// error, which is returned).
+    pub fn join(mut self) -> Result<()> {
+        match self.thread.take().map(|t| t.join()) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => anyhow::bail!("the web labeller thread panicked"),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for Labeller {
+    fn drop(&mut self) {
+        if let Some(thread) = self.thread.take() {
+            self.stopper.stop();
+            let _ = thread.join();
+        }
+    }
+}

@@ -1,0 +1,350 @@
+//! The durable record of every answer: `labels.sqlite` in the run directory.
+//!
+//! WAL journal and `synchronous = FULL`: an `INSERT` returns only once the row is on disk, so
+//! a label that was acknowledged (or published) survives a crash of the labeller or the
+//! machine. Each insert is its own transaction (autocommit).
+
+use anyhow::{bail, Context, Result};
+use huge_protocol::Answer;
+use rusqlite::{params, Connection, OptionalExtension};
+use std::path::Path;
+use std::time::Duration;
+
+/// The schema (version 1). One row per answer an annotator gave, per lease that ran out, and
+/// per question that expired without anyone taking it (annotator NULL).
+pub const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS labels (
+    id               INTEGER PRIMARY KEY AUTOINCREMENT,
+    query_id         INTEGER NOT NULL,
+    answer           TEXT    NOT NULL
+                     CHECK (answer IN ('left', 'right', 'dont_know', 'timed_out')),
+    annotator        TEXT,
+    response_s       REAL,
+    goal             TEXT    NOT NULL,
+    left_state       TEXT    NOT NULL,
+    right_state      TEXT    NOT NULL,
+    policy_version   INTEGER NOT NULL,
+    selector_version INTEGER NOT NULL,
+    oracle_left      REAL,
+    oracle_right     REAL,
+    oracle_agrees    INTEGER,
+    published        INTEGER NOT NULL CHECK (published IN (0, 1)),
+    run_id           TEXT    NOT NULL,
+    created_unix     REAL    NOT NULL
+);
+CREATE INDEX IF NOT EXISTS labels_by_query ON labels (run_id, query_id);
+CREATE INDEX IF NOT EXISTS labels_by_annotator ON labels (annotator);
+PRAGMA user_version = 1;
+";
+
+/// The database file's name inside a run directory.
+pub const DB_FILE: &str = "labels.sqlite";
+
+/// The word stored (and exported) for an answer: four different values.
+pub fn answer_name(answer: Answer) -> &'static str {
+    match answer {
+        Answer::Left => "left",
+        Answer::Right => "right",
+        Answer::DontKnow => "dont_know",
+        Answer::TimedOut => "timed_out",
+    }
+}
+
+/// The inverse of [`answer_name`].
+pub fn parse_answer(word: &str) -> Option<Answer> {
+    match word {
+        "left" => Some(Answer::Left),
+        "right" => Some(Answer::Right),
+        "dont_know" => Some(Answer::DontKnow),
+        "timed_out" => Some(Answer::TimedOut),
+        _ => None,
+    }
+}
+
+/// What the oracle would answer: the state with the smaller true distance, none on a tie.
+pub fn oracle_answer(oracle_left: f32, oracle_right: f32) -> Option<Answer> {
+    if oracle_left < oracle_right {
+        Some(Answer::Left)
+    } else if oracle_right < oracle_left {
+        Some(Answer::Right)
+    } else {
+        None
+    }
+}
+
+/// One row to store.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LabelRecord {
+    pub query_id: u64,
+    pub answer: Answer,
+    /// None: nobody took the question before it expired.
+    pub annotator: Option<String>,
+    /// Seconds from handing the question out to the answer (or to the lease's end).
+    pub response_s: Option<f64>,
+    pub goal: Vec<f32>,
+    pub left: Vec<f32>,
+    pub right: Vec<f32>,
+    pub policy_version: u64,
+    pub selector_version: u64,
+    /// The oracle's distances of the left and right states to the goal (simulation only).
+    pub oracle: Option<(f32, f32)>,
+    /// True for the one answer per question that was sent to the goal-selector trainer.
+    pub published: bool,
+    /// The run's iceoryx2 namespace (query ids restart with a restarted selector).
+    pub run_id: String,
+}
+
+impl LabelRecord {
+    /// True/false when a left/right answer agrees with the oracle; None otherwise.
+    pub fn oracle_agrees(&self) -> Option<bool> {
+        let (l, r) = self.oracle?;
+        match self.answer {
+            Answer::Left | Answer::Right => Some(oracle_answer(l, r) == Some(self.answer)),
+            Answer::DontKnow | Answer::TimedOut => None,
+        }
+    }
+}
+
+pub struct Store {
+    conn: Connection,
+}
+
+fn now_unix() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+fn open_connection(path: &Path) -> Result<Connection> {
+    let conn =
+        Connection::open(path).with_context(|| format!("opening the label database {}", path.display()))?;
+    conn.busy_timeout(Duration::from_secs(5))?;
+    let mode: String = conn.query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))?;
+    if !mode.eq_ignore_ascii_case("wal") {
+        bail!("{}: could not switch to WAL (journal_mode is {mode})", path.display());
+    }
+    conn.execute_batch("PRAGMA synchronous = FULL;")?;
+    Ok(conn)
+}
+
+impl Store {
+    /// Opens (or creates) the database at `path`: WAL, `synchronous = FULL`, the schema.
+    pub fn open(path: &Path) -> Result<Store> {
+        let conn = open_connection(path)?;
+        conn.execute_batch(SCHEMA)
+            .with_context(|| format!("creating the schema in {}", path.display()))?;
+        Ok(Store { conn })
+    }
+
+    /// Stores one row and returns its id once it is committed to disk.
+    pub fn insert(&self, r: &LabelRecord) -> Result<i64> {
+        let json = |v: &[f32]| serde_json::to_string(v).expect("floats serialize");
+        self.conn
+            .execute(
+                "INSERT INTO labels (query_id, answer, annotator, response_s, goal, left_state,
+                     right_state, policy_version, selector_version, oracle_left, oracle_right,
+                     oracle_agrees, published, run_id, created_unix)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)",
+                params![
+                    r.query_id as i64,
+                    answer_name(r.answer),
+                    r.annotator,
+                    r.response_s,
+                    json(&r.goal),
+                    json(&r.left),
+                    json(&r.right),
+                    r.policy_version as i64,
+                    r.selector_version as i64,
+                    r.oracle.map(|o| o.0 as f64),
+                    r.oracle.map(|o| o.1 as f64),
+                    r.oracle_agrees(),
+                    r.published,
+                    r.run_id,
+                    now_unix(),
+                ],
+            )
+            .context("storing a label")?;
+        Ok(self.conn.last_insert_rowid())
+    }
+
+    /// Rows stored, of every kind.
+    pub fn count(&self) -> Result<u64> {
+        let n: i64 = self
+            .conn
+            .query_row("SELECT COUNT(*) FROM labels", [], |r| r.get(0))?;
+        Ok(n as u64)
+    }
+
+    /// Rows that were sent to the selector trainer.
+    pub fn published_count(&self) -> Result<u64> {
+        let n: i64 = self.conn.query_row(
+            "SELECT COUNT(*) FROM labels WHERE published = 1",
+            [],
+            |r| r.get(0),
+        )?;
+        Ok(n as u64)
+    }
+
+    /// Answers (left, right, don't know) `annotator` gave, over every session.
+    pub fn annotator_count(&self, annotator: &str) -> Result<u64> {
+        let n: i64 = self.conn.query_row(
+            "SELECT COUNT(*) FROM labels WHERE annotator = ?1 AND answer != 'timed_out'",
+            [annotator],
+            |r| r.get(0),
+        )?;
+        Ok(n as u64)
+    }
+
+    /// The row with id `id`, for tests and tools.
+    pub fn get(&self, id: i64) -> Result<Option<StoredLabel>> {
+        Ok(self
+            .conn
+            .query_row(&format!("{SELECT} WHERE id = ?1"), [id], read_row)
+            .optional()?)
+    }
+
+    /// Every row, oldest first.
+    pub fn all(&self) -> Result<Vec<StoredLabel>> {
+        let mut stmt = self.conn.prepare(&format!("{SELECT} ORDER BY id"))?;
+        let rows = stmt.query_map([], read_row)?;
+        Ok(rows.collect::<Result<Vec<_>, _>>()?)
+    }
+}
+
+const SELECT: &str = "SELECT id, query_id, answer, annotator, response_s, goal, left_state,
+    right_state, policy_version, selector_version, oracle_left, oracle_right, oracle_agrees,
+    published, run_id, created_unix FROM labels";
+
+/// A row as read back (the states stay JSON text, as stored).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct StoredLabel {
+    pub id: i64,
+    pub query_id: u64,
+    pub answer: String,
+    pub annotator: Option<String>,
+    pub response_s: Option<f64>,
+    #[serde(serialize_with = "raw_json")]
+    pub goal: String,
+    #[serde(serialize_with = "raw_json")]
+    pub left_state: String,
+    #[serde(serialize_with = "raw_json")]
+    pub right_state: String,
+    pub policy_version: u64,
+    pub selector_version: u64,
+    pub oracle_left: Option<f64>,
+    pub oracle_right: Option<f64>,
+    pub oracle_agrees: Option<bool>,
+    pub published: bool,
+    pub run_id: String,
+    pub created_unix: f64,
+}
+
+fn raw_json<S: serde::Serializer>(text: &str, s: S) -> Result<S::Ok, S::Error> {
+    use serde::Serialize;
+    let value: serde_json::Value =
+        serde_json::from_str(text).unwrap_or_else(|_| serde_json::Value::String(text.to_owned()));
+    value.serialize(s)
+}
+
+fn read_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<StoredLabel> {
+    Ok(StoredLabel {
+        id: r.get(0)?,
+        query_id: r.get::<_, i64>(1)? as u64,
+        answer: r.get(2)?,
+        annotator: r.get(3)?,
+        response_s: r.get(4)?,
+        goal: r.get(5)?,
+        left_state: r.get(6)?,
+        right_state: r.get(7)?,
+        policy_version: r.get::<_, i64>(8)? as u64,
+        selector_version: r.get::<_, i64>(9)? as u64,
+        oracle_left: r.get(10)?,
+        oracle_right: r.get(11)?,
+        oracle_agrees: r.get(12)?,
+        published: r.get(13)?,
+        run_id: r.get(14)?,
+        created_unix: r.get(15)?,
+    })
+}
+
+/// Export formats of [`export`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExportFormat {
+    Csv,
+    Json,
+}
+
+impl std::str::FromStr for ExportFormat {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "csv" => Ok(ExportFormat::Csv),
+            "json" => Ok(ExportFormat::Json),
+            other => Err(format!("unknown export format `{other}`: expected csv or json")),
+        }
+    }
+}
+
+/// The CSV columns of [`export`], in order.
+pub const CSV_HEADER: &str = "id,query_id,answer,annotator,response_s,policy_version,\
+selector_version,oracle_left,oracle_right,oracle_agrees,published,run_id,created_unix,goal,\
+left_state,right_state";
+
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_owned()
+    }
+}
+
+fn opt<T: ToString>(v: &Option<T>) -> String {
+    v.as_ref().map(|v| v.to_string()).unwrap_or_default()
+}
+
+/// Every stored row as CSV ([`CSV_HEADER`]; empty fields for NULL; states as JSON arrays) or
+/// as a JSON array of objects.
+pub fn export_rows(rows: &[StoredLabel], format: ExportFormat) -> String {
+    match format {
+        ExportFormat::Json => serde_json::to_string_pretty(rows).expect("rows serialize"),
+        ExportFormat::Csv => {
+            let mut out = String::from(CSV_HEADER);
+            out.push('\n');
+            for r in rows {
+                let fields = [
+                    r.id.to_string(),
+                    r.query_id.to_string(),
+                    r.answer.clone(),
+                    opt(&r.annotator),
+                    opt(&r.response_s),
+                    r.policy_version.to_string(),
+                    r.selector_version.to_string(),
+                    opt(&r.oracle_left),
+                    opt(&r.oracle_right),
+                    opt(&r.oracle_agrees.map(|b| b as u8)),
+                    (r.published as u8).to_string(),
+                    r.run_id.clone(),
+                    r.created_unix.to_string(),
+                    r.goal.clone(),
+                    r.left_state.clone(),
+                    r.right_state.clone(),
+                ];
+                let line: Vec<String> = fields.iter().map(|f| csv_field(f)).collect();
+                out.push_str(&line.join(","));
+                out.push('\n');
+            }
+            out
+        }
+    }
+}
+
+/// Every label stored in the database at `db_path`, as CSV or JSON (see [`export_rows`]).
+/// Safe while a labeller is writing (WAL readers do not block the writer).
+pub fn export(db_path: &Path, format: ExportFormat) -> Result<String> {
+    if !db_path.exists() {
+        bail!("no label database at {}", db_path.display());
+    }
+    let store = Store::open(db_path)?;
+    Ok(export_rows(&store.all()?, format))
+}
