@@ -61,6 +61,40 @@ enum Command {
         /// Stop after this many labels (default: until Ctrl-C or the run ends).
         #[arg(long)]
         max_labels: Option<u64>,
+        /// Serve the labelling page to people instead of answering by the oracle.
+        #[arg(long)]
+        web: bool,
+        /// With --web: the address to listen on (any address but loopback needs --token).
+        #[arg(long, default_value = "127.0.0.1:8080", requires = "web")]
+        bind: std::net::SocketAddr,
+        /// With --web: the access token every request must carry (`?token=` in the URL).
+        #[arg(long, requires = "web", env = "HUGE_LABEL_TOKEN")]
+        token: Option<String>,
+        /// With --web: annotators per question (more than 1 measures agreement).
+        #[arg(long, default_value_t = 1, requires = "web")]
+        overlap: usize,
+        /// With --web: seconds an annotator has for each question (the page's countdown).
+        #[arg(long, default_value_t = 30.0, requires = "web")]
+        answer_s: f64,
+    },
+    /// A scripted annotator: answers a web labeller's questions by the oracle through its HTTP
+    /// interface, as a browser would (to test the web path and count labels without people).
+    Annotate {
+        /// The run directory of the job (its config gives the oracle).
+        #[arg(long = "run")]
+        run_dir: PathBuf,
+        /// The web labeller's address, as `huge label --web` printed it.
+        #[arg(long)]
+        url: String,
+        /// The annotator's name.
+        #[arg(long, default_value = "scripted")]
+        name: String,
+        /// The access token, if the labeller has one.
+        #[arg(long, env = "HUGE_LABEL_TOKEN")]
+        token: Option<String>,
+        /// Stop after this many answers (default: until the run or the labeller stops).
+        #[arg(long)]
+        max_labels: Option<u64>,
     },
     /// One actor of a multi-process run (started by the supervisor, not by hand).
     #[command(hide = true)]
@@ -123,7 +157,53 @@ fn real_main() -> Result<()> {
             run_dir,
             name,
             max_labels,
-        } => huge_supervisor::attach::attach_labeller(&run_dir, &name, max_labels),
+            web,
+            bind,
+            token,
+            overlap,
+            answer_s,
+        } => {
+            if web {
+                if !answer_s.is_finite() || answer_s < 1.0 {
+                    anyhow::bail!("--answer-s {answer_s}: expected at least 1 second");
+                }
+                let options = huge_web::ServeOptions {
+                    bind,
+                    token,
+                    overlap,
+                    answer_time: std::time::Duration::from_secs_f64(answer_s),
+                };
+                huge_web::serve(&run_dir, options)
+            } else {
+                huge_supervisor::attach::attach_labeller(&run_dir, &name, max_labels)
+            }
+        }
+        Command::Annotate {
+            run_dir,
+            url,
+            name,
+            token,
+            max_labels,
+        } => {
+            let counts = huge_web::scripted::annotate(
+                &run_dir,
+                &huge_web::scripted::ScriptedOptions {
+                    url,
+                    token,
+                    annotator: name,
+                    max_labels,
+                },
+            )?;
+            eprintln!(
+                "scripted annotator: {} answers ({} left, {} right, {} don't know), {} refused",
+                counts.answers(),
+                counts.left,
+                counts.right,
+                counts.dont_know,
+                counts.refused
+            );
+            Ok(())
+        }
         Command::Actor {
             role,
             run_dir,

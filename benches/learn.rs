@@ -4,7 +4,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use huge_learn::gcsl::{GcslLearner, GcslSettings, ReplayBuffer};
 use huge_learn::net::NetConfig;
-use huge_learn::policy::DiscretePolicy;
+use huge_learn::policy::{DiscretePolicy, Policy};
 use huge_learn::selector::GoalSelector;
 use huge_protocol::Trajectory;
 use rand::SeedableRng;
@@ -41,8 +41,12 @@ fn learn(c: &mut Criterion) {
         batch_size: 100,
         max_grad_norm: 5.0,
     };
-    let mut learner =
-        GcslLearner::new(DiscretePolicy::new(2, 2, 9, &paper_net()), 0..2, settings).unwrap();
+    let mut learner = GcslLearner::new(
+        Policy::Discrete(DiscretePolicy::new(2, 2, 9, &paper_net())),
+        0..2,
+        settings,
+    )
+    .unwrap();
     let mut group = c.benchmark_group("learn_paper_net_1_thread");
     group.sample_size(30);
     group.bench_function("gcsl_update_batch_100", |b| {

@@ -52,7 +52,12 @@ fn bench_iceoryx2(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
         let waiter = Waiter::new().unwrap();
         ready_tx.send(()).unwrap();
         loop {
-            waiter.wait(&[&trajectories as &dyn WakeSource, &weights_in], Duration::from_secs(1)).unwrap();
+            waiter
+                .wait(
+                    &[&trajectories as &dyn WakeSource, &weights_in],
+                    Duration::from_secs(1),
+                )
+                .unwrap();
             // The last float of a payload is its marker: 0 ends the echo.
             let mut marker = None;
             while let Some(t) = trajectories.receive().unwrap() {
@@ -63,7 +68,12 @@ fn bench_iceoryx2(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
             }
             match marker {
                 Some(0) => return,
-                Some(v) => labels.publish(&Label { query_id: v, answer: Answer::Left }).unwrap(),
+                Some(v) => labels
+                    .publish(&Label {
+                        query_id: v,
+                        answer: Answer::Left,
+                    })
+                    .unwrap(),
                 None => {}
             }
         }
@@ -97,7 +107,9 @@ fn bench_iceoryx2(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
                     if labels.receive().unwrap().is_some() {
                         break;
                     }
-                    waiter.wait(&[&labels as &dyn WakeSource], Duration::from_secs(1)).unwrap();
+                    waiter
+                        .wait(&[&labels as &dyn WakeSource], Duration::from_secs(1))
+                        .unwrap();
                 }
             }
             start.elapsed()
@@ -123,7 +135,9 @@ fn bench_socket(c: &mut Criterion, name: &str, floats: usize) {
             b_sock.read_exact(&mut buf).unwrap();
             let t: WireTrajectory = bincode::deserialize(&buf).unwrap();
             let label = bincode::serialize(&(t.states[t.states.len() - 1] as u64, 0u8)).unwrap();
-            b_sock.write_all(&(label.len() as u64).to_le_bytes()).unwrap();
+            b_sock
+                .write_all(&(label.len() as u64).to_le_bytes())
+                .unwrap();
             b_sock.write_all(&label).unwrap();
         }
     });
@@ -141,20 +155,23 @@ fn bench_socket(c: &mut Criterion, name: &str, floats: usize) {
     };
     let mut group = c.benchmark_group("transport_round_trip");
     group.throughput(Throughput::Bytes((floats * 4) as u64));
-    group.bench_function(BenchmarkId::new("serde_bincode_unix_socket", name), |bench| {
-        let mut reply = Vec::new();
-        bench.iter(|| {
-            *wire.states.last_mut().unwrap() += 1.0;
-            let bytes = bincode::serialize(&wire).unwrap();
-            a.write_all(&(bytes.len() as u64).to_le_bytes()).unwrap();
-            a.write_all(&bytes).unwrap();
-            let mut len = [0u8; 8];
-            a.read_exact(&mut len).unwrap();
-            reply.resize(u64::from_le_bytes(len) as usize, 0);
-            a.read_exact(&mut reply).unwrap();
-            let _: (u64, u8) = bincode::deserialize(&reply).unwrap();
-        })
-    });
+    group.bench_function(
+        BenchmarkId::new("serde_bincode_unix_socket", name),
+        |bench| {
+            let mut reply = Vec::new();
+            bench.iter(|| {
+                *wire.states.last_mut().unwrap() += 1.0;
+                let bytes = bincode::serialize(&wire).unwrap();
+                a.write_all(&(bytes.len() as u64).to_le_bytes()).unwrap();
+                a.write_all(&bytes).unwrap();
+                let mut len = [0u8; 8];
+                a.read_exact(&mut len).unwrap();
+                reply.resize(u64::from_le_bytes(len) as usize, 0);
+                a.read_exact(&mut reply).unwrap();
+                let _: (u64, u8) = bincode::deserialize(&reply).unwrap();
+            })
+        },
+    );
     group.finish();
     drop(a);
     echo.join().unwrap();
@@ -162,7 +179,10 @@ fn bench_socket(c: &mut Criterion, name: &str, floats: usize) {
 
 fn transport(c: &mut Criterion) {
     // 64 KiB (a state trajectory), 600 KiB (the image case), 3 MB (a weight snapshot).
-    for (name, floats) in [("trajectory_64KiB", 16 * 1024), ("trajectory_600KiB", 150 * 1024)] {
+    for (name, floats) in [
+        ("trajectory_64KiB", 16 * 1024),
+        ("trajectory_600KiB", 150 * 1024),
+    ] {
         bench_iceoryx2(c, name, floats, false);
         bench_socket(c, name, floats);
     }

@@ -2,131 +2,12 @@
 //! real shared memory. Processes are killed on purpose; every process a test starts ends by
 //! itself (timeouts, and the actors die with their supervisor).
 
-use huge_supervisor::status::{read_actor_statuses, read_json, ActorStatus, SupervisorStatus};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+mod common;
 
-const CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/four_rooms.toml");
-
-/// A small task (a goal in the start room) with small networks: solved in seconds.
-const SMALL: &[&str] = &[
-    "env.goal=[0.25, -0.2]",
-    "learner.hidden=[64, 64]",
-    "selector.hidden=[64, 64]",
-    "selector.steps_per_round=50",
-    "pipeline.updates_per_step=0.7",
-    "pipeline.heartbeat_s=0.2",
-    "pipeline.hung_after_s=20",
-    "pipeline.grace_s=2",
-    "rollout.frontier_start=30",
-    "run.success_threshold=0.8",
-    "eval.every_episodes=10",
-];
-
-fn start_run(dir: &Path, extra: &[&str]) -> Child {
-    let mut args = vec![
-        "run".to_string(),
-        CONFIG.into(),
-        "--seed".into(),
-        "0".into(),
-        "--run-dir".into(),
-        dir.to_string_lossy().into(),
-    ];
-    for o in SMALL.iter().chain(extra) {
-        args.push("--set".into());
-        args.push(o.to_string());
-    }
-    Command::new(env!("CARGO_BIN_EXE_huge"))
-        .args(&args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-/// Waits for a child with a deadline; kills it (and fails) if it runs over.
-fn wait_with_timeout(mut child: Child, timeout: Duration) -> (bool, String) {
-    let deadline = Instant::now() + timeout;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            let out = child.wait_with_output().unwrap();
-            let text = format!(
-                "{}{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
-            return (status.success(), text);
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "timed out after {timeout:?}: {}{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn wait_until(timeout: Duration, what: &str, mut cond: impl FnMut() -> bool) {
-    let deadline = Instant::now() + timeout;
-    while !cond() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn status(dir: &Path, actor: &str) -> ActorStatus {
-    read_actor_statuses(dir)
-        .remove(actor)
-        .unwrap_or_else(|| panic!("no status of {actor} in {}", dir.display()))
-}
-
-fn counter(dir: &Path, actor: &str, key: &str) -> u64 {
-    status(dir, actor).counters.get(key).copied().unwrap_or(0)
-}
-
-fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
-fn run_id(dir: &Path) -> huge_ipc::RunId {
-    huge_ipc::RunId::new(
-        std::fs::read_to_string(dir.join("control/run_id"))
-            .unwrap()
-            .trim(),
-    )
-    .unwrap()
-}
-
-fn alive(pid: u32) -> bool {
-    // A zombie is not alive: check the state in /proc, not just existence.
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => !stat
-            .rsplit(')')
-            .next()
-            .unwrap_or("")
-            .trim_start()
-            .starts_with('Z'),
-        Err(_) => false,
-    }
-}
-
-fn kill9(pid: u32) {
-    // SAFETY: kill(2) on a pid this test started.
-    unsafe {
-        libc::kill(pid as i32, libc::SIGKILL);
-    }
-}
-
-fn tempdir() -> (tempfile::TempDir, PathBuf) {
-    let t = tempfile::tempdir().unwrap();
-    let p = t.path().join("run");
-    (t, p)
-}
+use common::*;
+use huge_supervisor::status::{read_actor_statuses, read_json, SupervisorStatus};
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
 #[test]
 fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behind() {
@@ -390,4 +271,36 @@ fn an_actor_that_stops_sending_heartbeats_is_restarted_as_hung() {
     }
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
     assert!(ok, "{out}");
+}
+
+#[test]
+fn with_rounds_by_time_queries_are_asked_at_most_once_per_interval() {
+    let (_t, dir) = tempdir();
+    let started = std::time::Instant::now();
+    let (ok, out) = wait_with_timeout(
+        start_run(
+            &dir,
+            &[
+                "run.timesteps=8000",
+                "run.stop_on_success=false",
+                "labels.every_episodes=1",
+                "labels.every_seconds=3",
+            ],
+        ),
+        Duration::from_secs(120),
+    );
+    assert!(ok, "{out}");
+    let elapsed = started.elapsed().as_secs_f64();
+    let rounds = counter(&dir, "selector", "rounds");
+    let queries = counter(&dir, "selector", "queries");
+    assert!(rounds >= 1, "no round at all");
+    assert!(
+        (rounds as f64) <= elapsed / 3.0 + 1.0,
+        "{rounds} rounds in {elapsed:.1} s at one per 3 s"
+    );
+    // The last round may still be open when the run ends.
+    assert!(
+        queries >= rounds * 20 && queries <= (rounds + 1) * 20,
+        "{queries} queries in {rounds} rounds of 20"
+    );
 }

@@ -4,7 +4,7 @@ use anyhow::Result;
 use huge_config::RunConfig;
 use huge_learn::gcsl::{GcslLearner, GcslSettings, ReplayBuffer};
 use huge_learn::net::NetConfig;
-use huge_learn::policy::DiscretePolicy;
+use huge_learn::policy::{ActionKind, Policy};
 use huge_learn::weights::{flatten_into, load_checkpoint, save_checkpoint};
 use huge_protocol::{EpisodeKind, Model, Trajectory, WeightSnapshot};
 use rand::SeedableRng;
@@ -26,14 +26,14 @@ impl Learner {
         config: &RunConfig,
         obs_dim: usize,
         goal_range: Range<usize>,
-        n_actions: usize,
+        actions: &ActionKind,
         seed: u64,
     ) -> Result<Self> {
         let l = &config.learner;
-        let policy = DiscretePolicy::new(
+        let policy = Policy::new(
             obs_dim,
             goal_range.len(),
-            n_actions,
+            actions,
             &NetConfig {
                 hidden: l.hidden.clone(),
                 fourier: l.fourier,
@@ -94,7 +94,7 @@ impl Learner {
     pub fn snapshot_into(&self, snapshot: &mut WeightSnapshot) {
         snapshot.model = Model::Policy;
         snapshot.version = self.version;
-        flatten_into(&self.gcsl.policy.vs, &mut snapshot.weights);
+        flatten_into(self.gcsl.policy.vs(), &mut snapshot.weights);
     }
 
     pub fn snapshot(&self) -> WeightSnapshot {
@@ -108,11 +108,11 @@ impl Learner {
     }
 
     pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
-        save_checkpoint(&self.gcsl.policy.vs, path)
+        save_checkpoint(self.gcsl.policy.vs(), path)
     }
 
     /// Resumes from a checkpoint (a restarted learner; its replay buffer starts empty).
     pub fn load_checkpoint(&mut self, path: &Path) -> Result<()> {
-        load_checkpoint(&mut self.gcsl.policy.vs, path)
+        load_checkpoint(self.gcsl.policy.vs_mut(), path)
     }
 }

@@ -18,7 +18,7 @@ use anyhow::Result;
 use huge_config::{Algorithm, RunConfig};
 use huge_envs::{Action, ActionSpace, Env, EnvSpec};
 use huge_learn::net::NetConfig;
-use huge_learn::policy::{argmax, sample_softmax_t, DiscretePolicy};
+use huge_learn::policy::{argmax, sample_softmax_t, ActionKind, Policy};
 use huge_learn::selector::GoalSelector;
 use huge_learn::weights::load_flat;
 use huge_protocol::{EpisodeKind, Model, Trajectory, WeightSnapshot};
@@ -54,7 +54,10 @@ pub struct RolloutWorker {
     env: Box<dyn Env>,
     spec: EnvSpec,
     settings: RolloutSettings,
-    policy: DiscretePolicy,
+    policy: Policy,
+    action_kind: ActionKind,
+    /// The action being taken, in its stored form (reused: acting allocates nothing).
+    action: Vec<f32>,
     policy_version: u64,
     /// Present for HUGE only; the oracle baseline scores with the true distance instead.
     selector: Option<GoalSelector>,
@@ -74,17 +77,12 @@ impl RolloutWorker {
     pub fn new(id: u32, config: &RunConfig, seed: u64) -> Self {
         let env = config.env.build();
         let spec = env.spec().clone();
-        let n_actions = match spec.action_space {
-            ActionSpace::Discrete { n } => n,
-            ActionSpace::Continuous { .. } => {
-                unimplemented!("continuous-action policies come with the manipulation benchmarks")
-            }
-        };
+        let action_kind = action_kind(&spec.action_space);
         let l = &config.learner;
-        let policy = DiscretePolicy::new(
+        let policy = Policy::new(
             spec.obs_dim,
             spec.goal_dim(),
-            n_actions,
+            &action_kind,
             &NetConfig {
                 hidden: l.hidden.clone(),
                 fourier: l.fourier,
@@ -110,6 +108,8 @@ impl RolloutWorker {
             spec,
             settings,
             policy,
+            action: vec![0.0; action_kind.stored_dim()],
+            action_kind,
             policy_version: 0,
             selector,
             selector_version: 0,
@@ -142,7 +142,7 @@ impl RolloutWorker {
     pub fn on_snapshot(&mut self, snapshot: &WeightSnapshot) -> Result<()> {
         match snapshot.model {
             Model::Policy if snapshot.version > self.policy_version || self.policy_version == 0 => {
-                load_flat(&mut self.policy.vs, &snapshot.weights)?;
+                load_flat(self.policy.vs_mut(), &snapshot.weights)?;
                 self.policy_version = snapshot.version;
             }
             Model::Selector
@@ -185,28 +185,26 @@ impl RolloutWorker {
         let goal = self.commanded_goal.clone();
         for _ in 0..policy_steps {
             let greedy = self.rng.gen_bool(r.greedy_prob);
-            let action = self.policy.act(&self.obs, &goal, greedy, &mut self.rng);
-            self.step(action, &mut trajectory);
+            self.policy
+                .act(&self.obs, &goal, greedy, &mut self.rng, &mut self.action);
+            self.step(&mut trajectory);
             if r.remove_redundant_steps && self.has_stopped(&trajectory) {
                 trajectory.truncate_steps(r.stop_window);
                 break;
             }
         }
         // Explore: random actions, each repeating the previous one with some probability.
-        let n = self.n_actions();
-        let mut previous: Option<usize> = None;
         let explore_steps = if random_only {
             frontier
         } else {
             r.explore_length
         };
-        for _ in 0..explore_steps {
-            let action = match previous {
-                Some(a) if self.rng.gen_bool(r.repeat_action_prob) => a,
-                _ => self.rng.gen_range(0..n),
-            };
-            previous = Some(action);
-            self.step(action, &mut trajectory);
+        for step in 0..explore_steps {
+            // The first random action is always new; later ones repeat `self.action`.
+            if step == 0 || !self.rng.gen_bool(r.repeat_action_prob) {
+                random_action(&self.action_kind, &mut self.rng, &mut self.action);
+            }
+            self.step(&mut trajectory);
         }
         self.episodes += 1;
         self.remember(&trajectory);
@@ -220,18 +218,20 @@ impl RolloutWorker {
         let mut trajectory = self.start_trajectory(EpisodeKind::Eval, horizon);
         trajectory.commanded_goal.copy_from_slice(&goal);
         for _ in 0..horizon {
-            let action = self.policy.act(&self.obs, &goal, true, &mut self.rng);
-            self.step(action, &mut trajectory);
+            self.policy
+                .act(&self.obs, &goal, true, &mut self.rng, &mut self.action);
+            self.step(&mut trajectory);
         }
         trajectory
     }
 
-    fn n_actions(&self) -> usize {
-        self.policy.n_actions
-    }
-
     fn start_trajectory(&mut self, kind: EpisodeKind, capacity: usize) -> Trajectory {
-        let mut t = Trajectory::with_capacity(self.spec.obs_dim, 1, self.spec.goal_dim(), capacity);
+        let mut t = Trajectory::with_capacity(
+            self.spec.obs_dim,
+            self.action.len(),
+            self.spec.goal_dim(),
+            capacity,
+        );
         t.worker = self.id;
         t.episode = self.episodes;
         t.kind = kind;
@@ -243,9 +243,14 @@ impl RolloutWorker {
         t
     }
 
-    fn step(&mut self, action: usize, trajectory: &mut Trajectory) {
-        self.env.step(Action::Discrete(action), &mut self.obs);
-        trajectory.actions.push(action as f32);
+    /// Applies `self.action` and records it with the state it led to.
+    fn step(&mut self, trajectory: &mut Trajectory) {
+        let action = match self.action_kind {
+            ActionKind::Discrete { .. } => Action::Discrete(self.action[0] as usize),
+            ActionKind::Continuous { .. } => Action::Continuous(&self.action),
+        };
+        self.env.step(action, &mut self.obs);
+        trajectory.actions.extend_from_slice(&self.action);
         trajectory.states.extend_from_slice(&self.obs);
     }
 
@@ -310,6 +315,29 @@ impl RolloutWorker {
         };
         let state = &self.candidates[chosen * obs_dim..(chosen + 1) * obs_dim];
         self.commanded_goal = self.spec.goal_of(state).to_vec();
+    }
+}
+
+/// The learner's view of an environment's action space.
+pub fn action_kind(space: &ActionSpace) -> ActionKind {
+    match space {
+        ActionSpace::Discrete { n } => ActionKind::Discrete { n: *n },
+        ActionSpace::Continuous { low, high } => ActionKind::Continuous {
+            low: low.clone(),
+            high: high.clone(),
+        },
+    }
+}
+
+/// A uniformly random action, in its stored form.
+fn random_action(kind: &ActionKind, rng: &mut impl Rng, out: &mut [f32]) {
+    match kind {
+        ActionKind::Discrete { n } => out[0] = rng.gen_range(0..*n) as f32,
+        ActionKind::Continuous { low, high } => {
+            for ((o, l), h) in out.iter_mut().zip(low).zip(high) {
+                *o = rng.gen_range(*l..=*h);
+            }
+        }
     }
 }
 

@@ -2,7 +2,7 @@
 //! (`huge_<run id>_...`), so a new run would never touch an old run's leftovers by itself.
 
 use anyhow::Result;
-use huge_ipc::{cleanup_stale, RunId};
+use huge_ipc::{cleanup_stale, remove_run_files, RunId};
 use std::collections::BTreeSet;
 
 /// The ids of every run that has iceoryx2 files on this machine.
@@ -32,6 +32,19 @@ pub fn runs_with_files() -> BTreeSet<String> {
     ids
 }
 
+/// True when the process that started run `id` (`r<pid>-<unix seconds>`, see
+/// `roles::create_run_id`) no longer exists. A reused pid counts as alive: the safe side.
+fn supervisor_gone(id: &str) -> bool {
+    let pid = id
+        .strip_prefix('r')
+        .and_then(|rest| rest.split('-').next())
+        .and_then(|pid| pid.parse::<u32>().ok());
+    match pid {
+        Some(pid) => !std::path::Path::new(&format!("/proc/{pid}")).exists(),
+        None => false,
+    }
+}
+
 /// Removes what dead processes of any run left behind; live runs are left alone.
 pub fn cleanup_crashed_runs() -> Result<usize> {
     let mut removed = 0;
@@ -41,6 +54,16 @@ pub fn cleanup_crashed_runs() -> Result<usize> {
             let report = cleanup_stale(&run)?;
             tracing::info!(run = id, ?report, "cleanup of an earlier run");
             removed += report.removed_dead_nodes;
+            // Nodes beyond repair (killed while iceoryx2 was making them) in a run whose
+            // supervisor is gone: nobody can still use its files.
+            if report.alive_nodes == 0 && !report.failures.is_empty() && supervisor_gone(&id) {
+                let files = remove_run_files(&run);
+                tracing::info!(
+                    run = id,
+                    files,
+                    "removed the files of a dead run's broken nodes"
+                );
+            }
             if report.removed_dead_nodes > 0 {
                 tracing::info!(
                     run = id,

@@ -15,7 +15,6 @@
 use crate::run_dir::RunDir;
 use anyhow::{Context, Result};
 use huge_config::{Algorithm, RunConfig, TimestepAccounting};
-use huge_envs::ActionSpace;
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
 use huge_learner::Learner;
 use huge_report::{plot_learning_curve, MetricsRow, MetricsWriter, Summary};
@@ -67,21 +66,17 @@ pub fn run_lockstep(
     // The roles. Networks are created in a fixed order so the seed fixes every weight.
     let env = config.env.build();
     let spec = env.spec().clone();
-    let n_actions = match spec.action_space {
-        ActionSpace::Discrete { n } => n,
-        ActionSpace::Continuous { .. } => {
-            anyhow::bail!("{}: continuous actions are not supported yet", spec.name)
-        }
-    };
+    let actions = huge_rollout::action_kind(&spec.action_space);
     let final_goal = env.final_goal().to_vec();
     let mut learner = Learner::new(
         &config,
         spec.obs_dim,
         spec.goal_range.clone(),
-        n_actions,
+        &actions,
         role_seed(seed, 1),
     )?;
-    let mut selector = SelectorActor::new(&config, spec.obs_dim, final_goal, role_seed(seed, 2))?;
+    let mut selector =
+        SelectorActor::new(&config, spec.obs_dim, final_goal, role_seed(seed, 2), 0)?;
     let mut rollout = RolloutWorker::new(0, &config, role_seed(seed, 3));
     let label_settings = SyntheticSettings {
         noise_std: config.labels.noise_std,

@@ -18,9 +18,9 @@ use crate::pipeline::keys;
 use crate::status::{read_json, status_dir, ActorStatus};
 use anyhow::{Context, Result};
 use huge_config::{Algorithm, RunConfig};
-use huge_envs::ActionSpace;
 use huge_ipc::{RunId, RunNode, Waiter, WakeSource};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
+use huge_learn::policy::ActionKind;
 use huge_learner::Learner;
 use huge_protocol::{Answer, EpisodeKind, Label, Model, WeightSnapshot};
 use huge_rollout::RolloutWorker;
@@ -66,27 +66,23 @@ fn role_seed(seed: u64, role: u64, incarnation: u64) -> u64 {
         .wrapping_add(incarnation << 32)
 }
 
-fn discrete_actions(
-    config: &RunConfig,
-) -> Result<(usize, std::ops::Range<usize>, usize, Vec<f32>)> {
+/// Dimensions, goal slice, action kind and task goal of the run's environment.
+fn env_facts(config: &RunConfig) -> (usize, std::ops::Range<usize>, ActionKind, Vec<f32>) {
     let env = config.env.build();
     let spec = env.spec();
-    let ActionSpace::Discrete { n } = spec.action_space else {
-        anyhow::bail!("{}: continuous actions are not supported yet", spec.name)
-    };
-    Ok((
+    (
         spec.obs_dim,
         spec.goal_range.clone(),
-        n,
+        huge_rollout::action_kind(&spec.action_space),
         env.final_goal().to_vec(),
-    ))
+    )
 }
 
 pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -> Result<()> {
     let before = previous_status(run_dir, "learner");
     let incarnation = before.counters.get("incarnation").map_or(0, |n| n + 1);
     rt.set_counter("incarnation", incarnation);
-    let (obs_dim, goal_range, n_actions, _) = discrete_actions(config)?;
+    let (obs_dim, goal_range, actions, _) = env_facts(config);
     let guard = huge_learn::init_torch(
         role_seed(config.seed, 1, incarnation),
         config.runtime.torch_threads,
@@ -95,7 +91,7 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
         config,
         obs_dim,
         goal_range,
-        n_actions,
+        &actions,
         role_seed(config.seed, 1, incarnation),
     )?;
     drop(guard);
@@ -287,10 +283,10 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
     let before = previous_status(run_dir, "selector");
     let incarnation = before.counters.get("incarnation").map_or(0, |n| n + 1);
     rt.set_counter("incarnation", incarnation);
-    let (obs_dim, _, _, final_goal) = discrete_actions(config)?;
+    let (obs_dim, _, _, final_goal) = env_facts(config);
     let seed = role_seed(config.seed, 2, incarnation);
     let guard = huge_learn::init_torch(seed, config.runtime.torch_threads);
-    let mut selector = SelectorActor::new(config, obs_dim, final_goal, seed)?;
+    let mut selector = SelectorActor::new(config, obs_dim, final_goal, seed, incarnation)?;
     drop(guard);
     let checkpoint = run_dir.join("checkpoints").join("selector.safetensors");
     if checkpoint.exists() {
@@ -298,7 +294,22 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
     }
     let mut rounds = before.counters.get("rounds").copied().unwrap_or(0);
     let mut labels = before.counters.get(keys::LABELS).copied().unwrap_or(0);
-    let node = RunNode::join(&run_id(run_dir)?, "selector")?;
+    let run = run_id(run_dir)?;
+    // People's labels are durable in the web labeller's database: a restarted trainer starts
+    // from all of them, and takes answers to an earlier incarnation's queries from there.
+    let mut label_db = LabelDatabase::new(run_dir.join(huge_labels::DB_FILE), run.as_str());
+    let recovered = label_db.sync(&mut selector)?;
+    let replayed = match &config.labels.replay_from {
+        Some(path) => {
+            let stored = huge_labels::Store::open(path)?.comparisons(None, 0)?;
+            let n = selector.add_stored(&stored, true);
+            tracing::info!(labels = n, from = %path.display(), "replaying recorded labels");
+            n
+        }
+        None => 0,
+    };
+    rt.set_counter("replayed_labels", replayed as u64);
+    let node = RunNode::join(&run, "selector")?;
     let trajectories = node.trajectory_subscriber()?;
     let label_in = node.label_subscriber()?;
     let queries = node.query_publisher()?;
@@ -310,7 +321,20 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
     let timeout = Duration::from_secs_f64(config.pipeline.query_timeout_s);
     let (mut explore_episodes, mut next_round_at) =
         (0u64, (config.rollout.random_episodes + 1) as u64);
+    let by_time = (config.labels.every_seconds > 0.0)
+        .then(|| Duration::from_secs_f64(config.labels.every_seconds));
+    let mut last_round_at: Option<Instant> = None;
     let mut round: Option<(Instant, Vec<u64>)> = None;
+    if uses_selector && selector.comparisons() > 0 && (recovered > 0 || replayed > 0) {
+        let stats = selector.train_round();
+        if !stats.loss.is_nan() {
+            rounds += 1;
+            weights.publish(&WeightSnapshot {
+                version: rounds,
+                ..selector.snapshot()
+            })?;
+        }
+    }
     while !rt.should_stop() {
         waiter.wait(
             &[&trajectories as &dyn WakeSource, &label_in],
@@ -333,8 +357,17 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
                 ids.retain(|id| *id != label.query_id);
             }
         }
-        // A new round of queries every `labels.every_episodes` episodes, one round at a time.
-        if uses_selector && round.is_none() && explore_episodes >= next_round_at {
+        // A new round of queries every `labels.every_episodes` episodes (or every
+        // `labels.every_seconds`), one round at a time.
+        let due = match by_time {
+            Some(every) => {
+                explore_episodes >= next_round_at
+                    && last_round_at.is_none_or(|at| at.elapsed() >= every)
+            }
+            None => explore_episodes >= next_round_at,
+        };
+        if uses_selector && round.is_none() && due {
+            last_round_at = Some(Instant::now());
             let asked = selector.make_queries(config.labels.per_round);
             let mut ids = Vec::with_capacity(asked.len());
             for q in &asked {
@@ -362,6 +395,7 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
                     });
                 }
                 round = None;
+                rt.add("recovered_labels", label_db.sync(&mut selector)? as u64);
                 let stats = selector.train_round();
                 if !stats.loss.is_nan() {
                     rounds += 1;
@@ -396,6 +430,42 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
     rt.set_counter(keys::LABELS, labels);
     rt.set_counter("unknown_labels", selector.counts.unknown_query);
     rt.beat_now()
+}
+
+/// The run's label database, followed as it grows (it appears when a web labeller first
+/// attaches).
+struct LabelDatabase {
+    path: std::path::PathBuf,
+    run_id: String,
+    store: Option<huge_labels::Store>,
+    last_row: i64,
+}
+
+impl LabelDatabase {
+    fn new(path: std::path::PathBuf, run_id: &str) -> LabelDatabase {
+        LabelDatabase {
+            path,
+            run_id: run_id.to_owned(),
+            store: None,
+            last_row: 0,
+        }
+    }
+
+    /// Adds the preferences stored since the last call that the trainer does not have yet.
+    fn sync(&mut self, selector: &mut SelectorActor) -> Result<usize> {
+        if self.store.is_none() {
+            if !self.path.exists() {
+                return Ok(0);
+            }
+            self.store = Some(huge_labels::Store::open(&self.path)?);
+        }
+        let store = self.store.as_ref().expect("opened above");
+        let stored = store.comparisons(Some(&self.run_id), self.last_row)?;
+        if let Some(last) = stored.last() {
+            self.last_row = last.row;
+        }
+        Ok(selector.add_stored(&stored, false))
+    }
 }
 
 pub fn run_labeller(

@@ -180,6 +180,15 @@ pub struct LabelConfig {
     pub from_last_steps: usize,
     pub noise_std: f32,
     pub min_difference: f32,
+    /// Multi-process runs: a new round every this many seconds of wall time instead of every
+    /// `every_episodes` episodes (0: by episodes). `per_round / every_seconds` is then the
+    /// query rate per second of annotator time (the paper's Figs E.11, E.12 trade-off).
+    #[serde(default)]
+    pub every_seconds: f64,
+    /// A label database (`labels.sqlite` of an earlier run) whose published preferences the
+    /// goal-selector trainer starts with: recorded human labels replayed into a new run.
+    #[serde(default)]
+    pub replay_from: Option<PathBuf>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -438,6 +447,18 @@ impl RunConfig {
         at_least("labels.from_last_steps", b.from_last_steps, 1)?;
         at_least("labels.noise_std", b.noise_std, 0.0)?;
         at_least("labels.min_difference", b.min_difference, 0.0)?;
+        at_least("labels.every_seconds", b.every_seconds, 0.0)?;
+        if let Some(path) = &b.replay_from {
+            if !path.is_file() {
+                return Err((
+                    "labels.replay_from".into(),
+                    format!(
+                        "expected a label database (runs/NAME/labels.sqlite), but {} is not a file",
+                        path.display()
+                    ),
+                ));
+            }
+        }
         at_least("eval.every_episodes", self.eval.every_episodes, 1)?;
         at_least("eval.episodes", self.eval.episodes, 1)?;
         at_least("runtime.torch_threads", self.runtime.torch_threads, 1)?;

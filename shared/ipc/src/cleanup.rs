@@ -86,6 +86,24 @@ pub fn leftover_files(run: &RunId) -> Vec<PathBuf> {
     found
 }
 
+/// Deletes every file [`leftover_files`] finds for `run`; returns how many went. Only for a
+/// run none of whose processes is alive: a node that died half-made (SIGKILL while iceoryx2
+/// created it) can be beyond [`cleanup_stale`]'s repair, and its files would stay forever.
+pub fn remove_run_files(run: &RunId) -> usize {
+    let mut removed = 0;
+    for path in leftover_files(run) {
+        let gone = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        if gone.is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
 fn collect_prefixed(dir: &Path, prefix: &str, recurse: bool, found: &mut Vec<PathBuf>) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;

@@ -4,13 +4,13 @@
 //! one trajectory, the action taken at `t1` is a good action in state `s_t1` for the goal
 //! `g = goal_of(s_t2)`. The policy is fit by cross-entropy on such relabelled triples.
 
-use crate::policy::DiscretePolicy;
+use crate::policy::Policy;
 use huge_protocol::Trajectory;
 use rand::Rng;
 use std::collections::VecDeque;
 use std::ops::Range;
 use tch::nn::{self, OptimizerConfig};
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 /// The most recent trajectories, oldest dropped first.
 pub struct ReplayBuffer {
@@ -81,7 +81,8 @@ impl ReplayBuffer {
             batch
                 .goals
                 .extend_from_slice(&trajectory.state(t2)[goal_range.clone()]);
-            batch.actions.push(trajectory.action(t1)[0] as i64);
+            batch.actions.extend_from_slice(trajectory.action(t1));
+            batch.rows += 1;
         }
     }
 }
@@ -91,7 +92,9 @@ impl ReplayBuffer {
 pub struct RelabelledBatch {
     pub states: Vec<f32>,
     pub goals: Vec<f32>,
-    pub actions: Vec<i64>,
+    /// Stored actions, `action_dim` floats per row (a discrete index is one exact float).
+    pub actions: Vec<f32>,
+    pub rows: usize,
 }
 
 impl RelabelledBatch {
@@ -99,12 +102,13 @@ impl RelabelledBatch {
         self.states.clear();
         self.goals.clear();
         self.actions.clear();
+        self.rows = 0;
     }
     pub fn len(&self) -> usize {
-        self.actions.len()
+        self.rows
     }
     pub fn is_empty(&self) -> bool {
-        self.actions.is_empty()
+        self.rows == 0
     }
 }
 
@@ -118,7 +122,7 @@ pub struct GcslSettings {
 
 /// The policy and its optimiser: one call of [`GcslLearner::update`] is one Adam step.
 pub struct GcslLearner {
-    pub policy: DiscretePolicy,
+    pub policy: Policy,
     optimizer: nn::Optimizer,
     settings: GcslSettings,
     goal_range: Range<usize>,
@@ -128,11 +132,11 @@ pub struct GcslLearner {
 
 impl GcslLearner {
     pub fn new(
-        policy: DiscretePolicy,
+        policy: Policy,
         goal_range: Range<usize>,
         settings: GcslSettings,
     ) -> anyhow::Result<Self> {
-        let optimizer = nn::Adam::default().build(&policy.vs, settings.learning_rate)?;
+        let optimizer = nn::Adam::default().build(policy.vs(), settings.learning_rate)?;
         Ok(GcslLearner {
             policy,
             optimizer,
@@ -164,12 +168,9 @@ impl GcslLearner {
 
     /// Cross-entropy of the policy on a batch (no step taken).
     pub fn loss(&self, batch: &RelabelledBatch) -> Tensor {
-        let p = &self.policy;
-        let input =
-            crate::net::state_goal_input(&batch.states, &batch.goals, p.obs_dim, p.goal_dim);
-        let logits = p.forward(&input);
-        let targets = Tensor::from_slice(&batch.actions).to_device(p.vs.device());
-        logits.log_softmax(-1, Kind::Float).nll_loss(&targets)
+        let (obs_dim, goal_dim) = self.policy.dims();
+        let input = crate::net::state_goal_input(&batch.states, &batch.goals, obs_dim, goal_dim);
+        self.policy.loss(&input, &batch.actions)
     }
 }
 
@@ -218,7 +219,7 @@ mod tests {
                 "goal must come strictly after the state: t1 {t1}, t2 {t2}"
             );
             assert_eq!(
-                batch.actions[i],
+                batch.actions[i] as i64,
                 (t1 as i64) % 9,
                 "the action is the one taken at t1"
             );
@@ -262,7 +263,7 @@ mod tests {
         tch::manual_seed(0);
         let mut buffer = ReplayBuffer::new(10);
         buffer.push(walk(8, 0.0));
-        let policy = DiscretePolicy::new(
+        let policy = Policy::Discrete(crate::policy::DiscretePolicy::new(
             2,
             2,
             9,
@@ -270,7 +271,7 @@ mod tests {
                 hidden: vec![32, 32],
                 fourier: false,
             },
-        );
+        ));
         let settings = GcslSettings {
             learning_rate: 1e-2,
             batch_size: 32,

@@ -121,6 +121,15 @@ impl SelectorTrainer {
     }
 
     /// Stores a comparison in the training or the validation set (chosen at random, once).
+    /// Comparisons held (training and validation).
+    pub fn len(&self) -> usize {
+        self.train.len() + self.validation.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
     pub fn add(&mut self, comparison: Comparison, rng: &mut impl Rng) {
         let held_out = rng.gen_bool(self.settings.validation_fraction.clamp(0.0, 1.0));
         let (set, cap) = if held_out {

@@ -433,7 +433,11 @@ async fn page() -> Response {
 async fn not_found(request: Request) -> ApiError {
     ApiError::new(
         StatusCode::NOT_FOUND,
-        format!("no such page: {} {}", request.method(), request.uri().path()),
+        format!(
+            "no such page: {} {}",
+            request.method(),
+            request.uri().path()
+        ),
     )
 }
 
@@ -442,7 +446,9 @@ fn check_annotator(name: Option<&str>) -> Result<String, ApiError> {
     let name = name
         .map(str::trim)
         .filter(|n| !n.is_empty())
-        .ok_or_else(|| ApiError::bad("missing annotator: say who answers, e.g. ?annotator=alice"))?;
+        .ok_or_else(|| {
+            ApiError::bad("missing annotator: say who answers, e.g. ?annotator=alice")
+        })?;
     let ok = name.chars().count() <= 64
         && name
             .chars()
@@ -505,6 +511,10 @@ async fn next(
             if let Some(q) = inner.pool.get(id) {
                 body["policy_version"] = json!(q.query.policy_version);
                 body["selector_version"] = json!(q.query.selector_version);
+                // The states themselves, for scripted annotators and for research tools.
+                body["goal"] = json!(q.query.goal);
+                body["left_state"] = json!(q.query.left);
+                body["right_state"] = json!(q.query.right);
             }
         }
         Ok(Json(body))
@@ -532,7 +542,10 @@ async fn answer(
                 format!("request body too large: at most {MAX_BODY_BYTES} bytes"),
             )
         } else {
-            ApiError::new(status, format!("could not read the request body: {}", e.body_text()))
+            ApiError::new(
+                status,
+                format!("could not read the request body: {}", e.body_text()),
+            )
         }
     })?;
     let body: AnswerBody = serde_json::from_slice(&body).map_err(|e| {
@@ -574,7 +587,9 @@ async fn answer(
         };
         // Durable first: the row is on disk before anyone hears of the label.
         inner.store.insert(&record).map_err(|e| {
-            ApiError::internal(format!("could not store the label (nothing was published): {e:#}"))
+            ApiError::internal(format!(
+                "could not store the label (nothing was published): {e:#}"
+            ))
         })?;
         inner.pool.record(query_id, &annotator, answer);
         if answer == Answer::TimedOut {

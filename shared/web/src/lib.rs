@@ -36,11 +36,13 @@
 mod http;
 pub mod pool;
 mod run;
-pub mod store;
+pub mod scripted;
 pub mod transport;
 
+/// The durable label store (its own crate: the goal-selector trainer reads it back).
+pub use huge_labels as store;
+pub use huge_labels::{export, ExportFormat, LabelRecord, Store, StoredLabel, DB_FILE};
 pub use run::{check_bind, read_run_stats, run_id, serve, RunStats, ServeOptions};
-pub use store::{export, ExportFormat, LabelRecord, Store, StoredLabel, DB_FILE};
 pub use transport::{
     IpcTransport, MemoryHandle, MemoryTransport, Renderer, Transport, TransportFactory,
 };

@@ -247,8 +247,8 @@ impl Pool {
         let expiry = self.expiry;
         let pick = |published: bool| {
             self.entries.iter().find_map(|(id, e)| {
-                let fresh = expiry
-                    .is_none_or(|x| now.saturating_duration_since(e.incoming.received) < x);
+                let fresh =
+                    expiry.is_none_or(|x| now.saturating_duration_since(e.incoming.received) < x);
                 (e.published == published
                     && fresh
                     && e.taken() < overlap
@@ -422,6 +422,9 @@ mod tests {
             pool.check(7, "a", Answer::Left, t).unwrap_err(),
             Refusal::Expired
         );
-        assert_eq!(pool.check(8, "a", Answer::Left, t).unwrap_err(), Refusal::Unknown);
+        assert_eq!(
+            pool.check(8, "a", Answer::Left, t).unwrap_err(),
+            Refusal::Unknown
+        );
     }
 }

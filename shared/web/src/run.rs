@@ -18,6 +18,8 @@ pub struct ServeOptions {
     pub token: Option<String>,
     /// Annotators per question (`--overlap N`).
     pub overlap: usize,
+    /// The countdown of each question (`--answer-s`, the paper's 30 s).
+    pub answer_time: Duration,
 }
 
 impl Default for ServeOptions {
@@ -26,6 +28,7 @@ impl Default for ServeOptions {
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
             token: None,
             overlap: 1,
+            answer_time: Duration::from_secs(30),
         }
     }
 }
@@ -34,8 +37,7 @@ impl Default for ServeOptions {
 pub fn check_bind(bind: SocketAddr, token: Option<&str>) -> Result<()> {
     if let Some(t) = token {
         let ok = !t.is_empty()
-            && t
-                .bytes()
+            && t.bytes()
                 .all(|b| b.is_ascii_alphanumeric() || b"-_.~".contains(&b));
         if !ok {
             bail!("the access token must be letters, digits or - _ . ~ (it travels in URLs)");
@@ -145,6 +147,9 @@ pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
     if options.overlap == 0 {
         bail!("--overlap must be at least 1");
     }
+    if !(options.answer_time.as_secs_f64() >= 1.0) {
+        bail!("--answer-s must be at least 1 second");
+    }
     let config = RunConfig::load(&run_dir.join("config.toml"), &[])?;
     let id = run_id(run_dir)?;
     let env = config.env.build();
@@ -153,6 +158,7 @@ pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
     web.bind = options.bind;
     web.token = options.token;
     web.overlap = options.overlap;
+    web.answer_time = options.answer_time;
     web.query_expiry = Some(Duration::from_secs_f64(config.pipeline.query_timeout_s));
     web.run_dir = Some(PathBuf::from(run_dir));
     web.heartbeat = Duration::from_secs_f64(config.pipeline.heartbeat_s.max(0.05));
@@ -163,10 +169,7 @@ pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
     ctrlc::set_handler(move || stopper.stop()).context("installing the Ctrl-C handler")?;
     eprintln!("web labeller attached to {}", run_dir.display());
     eprintln!("task: {description}");
-    eprintln!(
-        "labels are stored in {}",
-        run_dir.join(DB_FILE).display()
-    );
+    eprintln!("labels are stored in {}", run_dir.join(DB_FILE).display());
     println!("{}", labeller.url(None));
     eprintln!("open it with ?annotator=NAME added (or type a name on the page); Ctrl-C stops");
     labeller.join()?;

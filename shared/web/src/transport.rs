@@ -53,9 +53,7 @@ impl IpcTransport {
 
     /// A factory for [`spawn_transport_thread`].
     pub fn factory(run_id: RunId, name: String) -> TransportFactory {
-        Box::new(move || {
-            Ok(Box::new(IpcTransport::join(&run_id, &name)?) as Box<dyn Transport>)
-        })
+        Box::new(move || Ok(Box::new(IpcTransport::join(&run_id, &name)?) as Box<dyn Transport>))
     }
 }
 
@@ -255,30 +253,30 @@ fn transport_loop(
     poll: Duration,
 ) -> Result<()> {
     use std::sync::atomic::Ordering::Relaxed;
-            let mut transport = factory()?;
-            let mut buffer = Vec::new();
-            loop {
-                loop {
-                    match labels.try_recv() {
-                        Ok(label) => {
-                            transport.publish(&label)?;
-                            counters.published.fetch_add(1, Relaxed);
-                        }
-                        Err(TryRecvError::Empty) => break,
-                        Err(TryRecvError::Disconnected) => return Ok(()),
-                    }
+    let mut transport = factory()?;
+    let mut buffer = Vec::new();
+    loop {
+        loop {
+            match labels.try_recv() {
+                Ok(label) => {
+                    transport.publish(&label)?;
+                    counters.published.fetch_add(1, Relaxed);
                 }
-                transport.receive(poll, &mut buffer)?;
-                for query in buffer.drain(..) {
-                    counters.queries.fetch_add(1, Relaxed);
-                    if incoming.send(renderer.incoming(query)).is_err() {
-                        // The HTTP side is gone: publish what it left, then stop.
-                        while let Ok(label) = labels.try_recv() {
-                            transport.publish(&label)?;
-                            counters.published.fetch_add(1, Relaxed);
-                        }
-                        return Ok(());
-                    }
-                }
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => return Ok(()),
             }
+        }
+        transport.receive(poll, &mut buffer)?;
+        for query in buffer.drain(..) {
+            counters.queries.fetch_add(1, Relaxed);
+            if incoming.send(renderer.incoming(query)).is_err() {
+                // The HTTP side is gone: publish what it left, then stop.
+                while let Ok(label) = labels.try_recv() {
+                    transport.publish(&label)?;
+                    counters.published.fetch_add(1, Relaxed);
+                }
+                return Ok(());
+            }
+        }
+    }
 }

@@ -1,5 +1,9 @@
 //! The durable record of every answer: `labels.sqlite` in the run directory.
 //!
+//! The web labeller writes it ([`Store::insert`], before it acknowledges an answer); the
+//! goal-selector trainer reads the published preferences back ([`Store::comparisons`]) when it
+//! restarts, or when a new run replays an old run's labels.
+//!
 //! WAL journal and `synchronous = FULL`: an `INSERT` returns only once the row is on disk, so
 //! a label that was acknowledged (or published) survives a crash of the labeller or the
 //! machine. Each insert is its own transaction (autocommit).
@@ -117,12 +121,15 @@ fn now_unix() -> f64 {
 }
 
 fn open_connection(path: &Path) -> Result<Connection> {
-    let conn =
-        Connection::open(path).with_context(|| format!("opening the label database {}", path.display()))?;
+    let conn = Connection::open(path)
+        .with_context(|| format!("opening the label database {}", path.display()))?;
     conn.busy_timeout(Duration::from_secs(5))?;
     let mode: String = conn.query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))?;
     if !mode.eq_ignore_ascii_case("wal") {
-        bail!("{}: could not switch to WAL (journal_mode is {mode})", path.display());
+        bail!(
+            "{}: could not switch to WAL (journal_mode is {mode})",
+            path.display()
+        );
     }
     conn.execute_batch("PRAGMA synchronous = FULL;")?;
     Ok(conn)
@@ -178,11 +185,11 @@ impl Store {
 
     /// Rows that were sent to the selector trainer.
     pub fn published_count(&self) -> Result<u64> {
-        let n: i64 = self.conn.query_row(
-            "SELECT COUNT(*) FROM labels WHERE published = 1",
-            [],
-            |r| r.get(0),
-        )?;
+        let n: i64 =
+            self.conn
+                .query_row("SELECT COUNT(*) FROM labels WHERE published = 1", [], |r| {
+                    r.get(0)
+                })?;
         Ok(n as u64)
     }
 
@@ -194,6 +201,51 @@ impl Store {
             |r| r.get(0),
         )?;
         Ok(n as u64)
+    }
+
+    /// The preferences that reached the goal-selector trainer (published `left`/`right` rows),
+    /// oldest first: what a restarted trainer, or a run replaying these labels, trains on.
+    /// Rows of other runs are included (a replay reads another run's database) unless
+    /// `run_id` names one; only rows after row `after_row` (0: all), so a reader can follow
+    /// the database as it grows.
+    pub fn comparisons(
+        &self,
+        run_id: Option<&str>,
+        after_row: i64,
+    ) -> Result<Vec<StoredComparison>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT id, query_id, answer, goal, left_state, right_state FROM labels
+             WHERE published = 1 AND answer IN ('left', 'right')
+               AND (?1 IS NULL OR run_id = ?1) AND id > ?2
+             ORDER BY id",
+        )?;
+        let rows = stmt.query_map(params![run_id, after_row], |r| {
+            Ok((
+                r.get::<_, i64>(0)?,
+                r.get::<_, i64>(1)? as u64,
+                r.get::<_, String>(2)?,
+                r.get::<_, String>(3)?,
+                r.get::<_, String>(4)?,
+                r.get::<_, String>(5)?,
+            ))
+        })?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (id, query_id, answer, goal, left, right) = row?;
+            let parse = |what: &str, text: &str| -> Result<Vec<f32>> {
+                serde_json::from_str(text)
+                    .with_context(|| format!("label row {id}: its {what} is not a list of numbers"))
+            };
+            out.push(StoredComparison {
+                row: id,
+                query_id,
+                goal: parse("goal", &goal)?,
+                left: parse("left state", &left)?,
+                right: parse("right state", &right)?,
+                left_closer: answer == "left",
+            });
+        }
+        Ok(out)
     }
 
     /// The row with id `id`, for tests and tools.
@@ -215,6 +267,18 @@ impl Store {
 const SELECT: &str = "SELECT id, query_id, answer, annotator, response_s, goal, left_state,
     right_state, policy_version, selector_version, oracle_left, oracle_right, oracle_agrees,
     published, run_id, created_unix FROM labels";
+
+/// A stored preference, ready to train on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredComparison {
+    /// The database row (see `after_row` of [`Store::comparisons`]).
+    pub row: i64,
+    pub query_id: u64,
+    pub goal: Vec<f32>,
+    pub left: Vec<f32>,
+    pub right: Vec<f32>,
+    pub left_closer: bool,
+}
 
 /// A row as read back (the states stay JSON text, as stored).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -281,7 +345,9 @@ impl std::str::FromStr for ExportFormat {
         match s {
             "csv" => Ok(ExportFormat::Csv),
             "json" => Ok(ExportFormat::Json),
-            other => Err(format!("unknown export format `{other}`: expected csv or json")),
+            other => Err(format!(
+                "unknown export format `{other}`: expected csv or json"
+            )),
         }
     }
 }
@@ -347,4 +413,88 @@ pub fn export(db_path: &Path, format: ExportFormat) -> Result<String> {
     }
     let store = Store::open(db_path)?;
     Ok(export_rows(&store.all()?, format))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(query_id: u64, answer: Answer, published: bool) -> LabelRecord {
+        LabelRecord {
+            query_id,
+            answer,
+            annotator: Some("alice".into()),
+            response_s: Some(1.5),
+            goal: vec![0.5, -0.5],
+            left: vec![0.1, 0.2],
+            right: vec![0.3, 0.4],
+            policy_version: 7,
+            selector_version: 3,
+            oracle: Some((0.2, 0.9)),
+            published,
+            run_id: "run-a".into(),
+        }
+    }
+
+    #[test]
+    fn a_stored_label_is_there_after_the_database_is_reopened() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(DB_FILE);
+        let id = Store::open(&path)
+            .unwrap()
+            .insert(&record(1, Answer::Left, true))
+            .unwrap();
+        let store = Store::open(&path).unwrap();
+        let row = store.get(id).unwrap().expect("the row survives");
+        assert_eq!(row.answer, "left");
+        assert_eq!(row.annotator.as_deref(), Some("alice"));
+        assert_eq!(row.oracle_agrees, Some(true));
+        assert_eq!((row.policy_version, row.selector_version), (7, 3));
+    }
+
+    #[test]
+    fn the_four_answers_are_stored_as_four_different_words() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        for (i, a) in [
+            Answer::Left,
+            Answer::Right,
+            Answer::DontKnow,
+            Answer::TimedOut,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            store.insert(&record(i as u64, a, true)).unwrap();
+        }
+        let words: Vec<String> = store.all().unwrap().into_iter().map(|r| r.answer).collect();
+        assert_eq!(words, ["left", "right", "dont_know", "timed_out"]);
+        assert_eq!(
+            store.annotator_count("alice").unwrap(),
+            3,
+            "a timeout is not an answer"
+        );
+    }
+
+    #[test]
+    fn only_published_preferences_come_back_as_comparisons() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        store.insert(&record(1, Answer::Left, true)).unwrap();
+        store.insert(&record(1, Answer::Right, false)).unwrap(); // a second annotator (overlap)
+        store.insert(&record(2, Answer::DontKnow, true)).unwrap();
+        store.insert(&record(3, Answer::TimedOut, true)).unwrap();
+        store.insert(&record(4, Answer::Right, true)).unwrap();
+        let c = store.comparisons(None, 0).unwrap();
+        assert_eq!(c.iter().map(|c| c.query_id).collect::<Vec<_>>(), [1, 4]);
+        assert!(c[0].left_closer && !c[1].left_closer);
+        assert_eq!(c[0].left, [0.1, 0.2]);
+        assert_eq!(c[0].goal, [0.5, -0.5]);
+        assert!(store
+            .comparisons(Some("another-run"), 0)
+            .unwrap()
+            .is_empty());
+        let later = store.comparisons(Some("run-a"), c[0].row).unwrap();
+        assert_eq!(later.iter().map(|c| c.query_id).collect::<Vec<_>>(), [4]);
+    }
 }

@@ -1,0 +1,375 @@
+//! The web labeller's HTTP interface against an in-memory transport: what a browser (or a
+//! script) can do, what it is refused, and that every stored answer is published once.
+
+use huge_envs::four_rooms::{FourRooms, FourRoomsParams};
+use huge_protocol::{Answer, Query};
+use huge_web::{Labeller, MemoryHandle, MemoryTransport, Store, WebOptions};
+use serde_json::{json, Value};
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::time::{Duration, Instant};
+
+/// One HTTP/1.1 request with `Connection: close`; returns (status, body).
+fn http(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: &[u8],
+) -> (u16, Vec<u8>) {
+    let mut stream = TcpStream::connect(addr).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let mut head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n",
+        body.len()
+    );
+    for (k, v) in headers {
+        head.push_str(&format!("{k}: {v}\r\n"));
+    }
+    head.push_str("\r\n");
+    stream.write_all(head.as_bytes()).unwrap();
+    stream.write_all(body).unwrap();
+    let mut raw = Vec::new();
+    let _ = stream.read_to_end(&mut raw);
+    let split = raw
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a response head");
+    let status_line = String::from_utf8_lossy(&raw[..split]);
+    let status: u16 = status_line
+        .split_whitespace()
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let head_text = status_line.to_ascii_lowercase();
+    let mut body = raw[split + 4..].to_vec();
+    if head_text.contains("transfer-encoding: chunked") {
+        body = dechunk(&body);
+    }
+    (status, body)
+}
+
+fn dechunk(mut raw: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    loop {
+        let line_end = raw.windows(2).position(|w| w == b"\r\n").unwrap();
+        let size = usize::from_str_radix(std::str::from_utf8(&raw[..line_end]).unwrap().trim(), 16)
+            .unwrap();
+        if size == 0 {
+            return out;
+        }
+        out.extend_from_slice(&raw[line_end + 2..line_end + 2 + size]);
+        raw = &raw[line_end + 4 + size..];
+    }
+}
+
+fn json_of(body: &[u8]) -> Value {
+    serde_json::from_slice(body)
+        .unwrap_or_else(|_| panic!("not JSON: {}", String::from_utf8_lossy(body)))
+}
+
+fn get(addr: SocketAddr, path: &str) -> (u16, Value) {
+    let (s, b) = http(addr, "GET", path, &[], b"");
+    (s, json_of(&b))
+}
+
+fn post(addr: SocketAddr, body: &Value) -> (u16, Value) {
+    let (s, b) = http(
+        addr,
+        "POST",
+        "/api/answer",
+        &[("Content-Type", "application/json")],
+        body.to_string().as_bytes(),
+    );
+    (s, json_of(&b))
+}
+
+fn query(id: u64) -> Query {
+    Query {
+        id,
+        goal: vec![0.5, 0.5],
+        left: vec![0.4, 0.4],
+        right: vec![-0.5, -0.5],
+        policy_version: 11,
+        selector_version: 4,
+    }
+}
+
+struct Fixture {
+    labeller: Labeller,
+    handle: MemoryHandle,
+    db: std::path::PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+fn start(tweak: impl FnOnce(&mut WebOptions)) -> Fixture {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("labels.sqlite");
+    let mut options = WebOptions::new(db.clone());
+    options.bind = "127.0.0.1:0".parse().unwrap();
+    options.run_id = "test-run".into();
+    tweak(&mut options);
+    let (transport, handle) = MemoryTransport::new();
+    let env = Box::new(FourRooms::new(FourRoomsParams::default()).unwrap());
+    let labeller = Labeller::start(options, env, transport.factory()).unwrap();
+    Fixture {
+        labeller,
+        handle,
+        db,
+        _dir: dir,
+    }
+}
+
+/// Asks for a question until one is handed out (queries reach the pool asynchronously).
+fn next_question(addr: SocketAddr, annotator: &str) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let (status, body) = get(addr, &format!("/api/next?annotator={annotator}"));
+        assert_eq!(status, 200, "{body}");
+        if !body["query_id"].is_null() {
+            return body;
+        }
+        assert!(Instant::now() < deadline, "no question was handed out");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn wait_published(handle: &MemoryHandle, n: usize) -> Vec<huge_protocol::Label> {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let p = handle.published();
+        if p.len() >= n || Instant::now() > deadline {
+            return p;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn an_answer_is_stored_with_its_context_and_published_once() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    f.handle.push(query(7));
+    let q = next_question(addr, "alice");
+    assert_eq!(q["query_id"], 7);
+    assert_eq!(q["left_state"], json!([0.4f32, 0.4f32]));
+    for which in ["left", "right", "goal"] {
+        let (status, png) = http(
+            addr,
+            "GET",
+            q[format!("{which}_png")].as_str().unwrap(),
+            &[],
+            b"",
+        );
+        assert_eq!(status, 200);
+        assert_eq!(&png[1..4], b"PNG");
+    }
+    let (status, body) = post(
+        addr,
+        &json!({"query_id": 7, "annotator": "alice", "answer": "left"}),
+    );
+    assert_eq!(status, 200, "{body}");
+    assert_eq!(
+        body["oracle_agrees"], true,
+        "(0.4, 0.4) is closer to (0.5, 0.5)"
+    );
+    assert_eq!(body["annotator_count"], 1);
+    let published = wait_published(&f.handle, 1);
+    assert_eq!(published.len(), 1);
+    assert_eq!(
+        (published[0].query_id, published[0].answer),
+        (7, Answer::Left)
+    );
+    let rows = Store::open(&f.db).unwrap().all().unwrap();
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert_eq!(
+        (r.answer.as_str(), r.annotator.as_deref()),
+        ("left", Some("alice"))
+    );
+    assert_eq!((r.policy_version, r.selector_version), (11, 4));
+    assert!(r.published && r.response_s.is_some());
+}
+
+#[test]
+fn two_annotators_are_never_handed_the_same_question() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    f.handle.push(query(1));
+    f.handle.push(query(2));
+    let a = next_question(addr, "alice");
+    let b = next_question(addr, "bob");
+    assert_ne!(a["query_id"], b["query_id"]);
+    let (_, c) = get(addr, "/api/next?annotator=carol");
+    assert!(c["query_id"].is_null(), "both questions are out: {c}");
+}
+
+#[test]
+fn bad_requests_get_a_4xx_with_a_message_and_change_nothing() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    f.handle.push(query(3));
+    let q = next_question(addr, "alice");
+    let id = q["query_id"].as_u64().unwrap();
+    let cases: Vec<(Value, u16)> = vec![
+        (
+            json!({"query_id": 999, "annotator": "alice", "answer": "left"}),
+            404,
+        ),
+        (
+            json!({"query_id": id, "annotator": "bob", "answer": "left"}),
+            409,
+        ),
+        (
+            json!({"query_id": id, "annotator": "alice", "answer": "maybe"}),
+            400,
+        ),
+        (
+            json!({"query_id": id, "annotator": "al ice", "answer": "left"}),
+            400,
+        ),
+        (
+            json!({"query_id": "x", "annotator": "alice", "answer": "left"}),
+            400,
+        ),
+        (
+            json!({"query_id": id, "annotator": "alice", "answer": "left", "extra": 1}),
+            400,
+        ),
+    ];
+    for (body, expected) in cases {
+        let (status, reply) = post(addr, &body);
+        assert!(
+            status / 100 == 4 && reply["error"].as_str().is_some_and(|e| !e.is_empty()),
+            "{body} got {status} {reply}"
+        );
+        assert_eq!(status, expected, "{body}: {reply}");
+    }
+    let (status, reply) = http(
+        addr,
+        "POST",
+        "/api/answer",
+        &[("Content-Type", "application/json")],
+        b"{not json",
+    );
+    assert_eq!(status, 400, "{}", String::from_utf8_lossy(&reply));
+    let big = vec![b' '; huge_web::MAX_BODY_BYTES + 1];
+    let (status, _) = http(
+        addr,
+        "POST",
+        "/api/answer",
+        &[("Content-Type", "application/json")],
+        &big,
+    );
+    assert_eq!(status, 413);
+    assert_eq!(
+        Store::open(&f.db).unwrap().count().unwrap(),
+        0,
+        "nothing was stored"
+    );
+    // The question is still alice's to answer, once.
+    let (status, _) = post(
+        addr,
+        &json!({"query_id": id, "annotator": "alice", "answer": "right"}),
+    );
+    assert_eq!(status, 200);
+    let (status, reply) = post(
+        addr,
+        &json!({"query_id": id, "annotator": "alice", "answer": "left"}),
+    );
+    assert!(
+        status == 409 || status == 404,
+        "a second answer: {status} {reply}"
+    );
+    assert_eq!(wait_published(&f.handle, 1).len(), 1);
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(f.handle.published().len(), 1, "published exactly once");
+    assert_eq!(Store::open(&f.db).unwrap().count().unwrap(), 1);
+}
+
+#[test]
+fn a_question_not_answered_in_time_is_stored_as_timed_out_and_handed_out_again() {
+    let f = start(|o| {
+        o.answer_time = Duration::from_millis(300);
+        o.lease_margin = Duration::from_millis(100);
+    });
+    let addr = f.labeller.addr();
+    f.handle.push(query(5));
+    let first = next_question(addr, "alice");
+    std::thread::sleep(Duration::from_millis(600));
+    let (status, reply) = post(
+        addr,
+        &json!({"query_id": 5, "annotator": "alice", "answer": "left"}),
+    );
+    assert_eq!(status, 410, "a late answer: {reply}");
+    let again = next_question(addr, "bob");
+    assert_eq!(
+        first["query_id"], again["query_id"],
+        "the question went back to the pool"
+    );
+    let rows = Store::open(&f.db).unwrap().all().unwrap();
+    assert_eq!(rows.iter().filter(|r| r.answer == "timed_out").count(), 1);
+    assert!(
+        rows.iter().all(|r| !r.published),
+        "a timeout is not sent as a label"
+    );
+}
+
+#[test]
+fn with_a_token_every_request_must_carry_it() {
+    let f = start(|o| o.token = Some("s3cret".into()));
+    let addr = f.labeller.addr();
+    let (status, body) = get(addr, "/api/status");
+    assert_eq!(status, 401, "{body}");
+    let (status, _) = get(addr, "/api/status?token=wrong");
+    assert_eq!(status, 401);
+    let (status, _) = get(addr, "/api/status?token=s3cret");
+    assert_eq!(status, 200);
+    let (status, _) = http(addr, "GET", "/", &[("X-Huge-Token", "s3cret")], b"");
+    assert_eq!(status, 200);
+    assert!(f
+        .labeller
+        .url(Some("bob"))
+        .ends_with("?annotator=bob&token=s3cret"));
+}
+
+#[test]
+fn any_address_but_loopback_needs_a_token() {
+    let err = huge_web::check_bind("0.0.0.0:8080".parse().unwrap(), None).unwrap_err();
+    assert!(err.to_string().contains("--token"), "{err}");
+    huge_web::check_bind("0.0.0.0:8080".parse().unwrap(), Some("abc")).unwrap();
+    huge_web::check_bind("127.0.0.1:8080".parse().unwrap(), None).unwrap();
+    assert!(huge_web::check_bind("127.0.0.1:8080".parse().unwrap(), Some("a b")).is_err());
+}
+
+#[test]
+fn the_export_has_every_row_in_csv_and_json() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    f.handle.push(query(8));
+    next_question(addr, "alice");
+    post(
+        addr,
+        &json!({"query_id": 8, "annotator": "alice", "answer": "dont_know"}),
+    );
+    let (status, csv) = http(addr, "GET", "/export.csv", &[], b"");
+    assert_eq!(status, 200);
+    let csv = String::from_utf8(csv).unwrap();
+    assert_eq!(csv.lines().count(), 2, "{csv}");
+    assert!(csv.lines().nth(1).unwrap().contains(",dont_know,alice,"));
+    let (status, body) = get(addr, "/export.json");
+    assert_eq!(status, 200);
+    assert_eq!(body[0]["answer"], "dont_know");
+    assert_eq!(body[0]["left_state"], json!([0.4, 0.4]));
+}
+
+#[test]
+fn unknown_pages_get_a_404_with_a_message() {
+    let f = start(|_| {});
+    let (status, body) = get(f.labeller.addr(), "/nope");
+    assert_eq!(status, 404);
+    assert!(body["error"].as_str().unwrap().contains("/nope"));
+}
