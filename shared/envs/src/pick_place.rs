@@ -51,7 +51,10 @@
 //!
 //! Stepping allocates inside rapier3d 0.36 (its solver's per-step scratch and new contacts) and
 //! `reset` rebuilds the physics world (so that a reset is deterministic: no warm-start impulses
-//! or contact caches survive an episode); measured in `tests/step_cost.rs`.
+//! or contact caches survive an episode); `tests/step_cost.rs` measures and bounds it (with
+//! busy pick-and-place actions: stacking about 30 allocations a step and 30 a reset, Bandu
+//! about 170 a step and 400 a reset, its compound star and convex hulls costing most). The
+//! oracle and success allocate nothing.
 
 use std::f32::consts::{FRAC_PI_2, PI};
 
@@ -363,9 +366,7 @@ impl StackingParams {
     pub fn validate(&self) -> Result<(), String> {
         let n = self.objects.len();
         if n == 0 || n > MAX_OBJECTS {
-            return Err(format!(
-                "objects: need 1 to {MAX_OBJECTS} objects, got {n}"
-            ));
+            return Err(format!("objects: need 1 to {MAX_OBJECTS} objects, got {n}"));
         }
         finite("action_low", &self.action_low)?;
         finite("action_high", &self.action_high)?;
@@ -443,8 +444,7 @@ impl StackingParams {
             // Starts: on the table, clear of the other objects' starts (bounding boxes with
             // their noise).
             let half = [hx + self.start_noise, hy + self.start_noise];
-            if o.start[0].abs() + half[0] > TABLE_HALF || o.start[1].abs() + half[1] > TABLE_HALF
-            {
+            if o.start[0].abs() + half[0] > TABLE_HALF || o.start[1].abs() + half[1] > TABLE_HALF {
                 return Err(format!("{}: {:?} is off the table", name("start"), o.start));
             }
             for (j, other) in self.objects.iter().enumerate().take(i) {
@@ -497,7 +497,11 @@ impl Footprint {
             }
             ObjectShape::Star => {
                 for (k, p) in points.iter_mut().take(10).enumerate() {
-                    let r = if k % 2 == 0 { hx } else { hx * STAR_INNER_RATIO };
+                    let r = if k.is_multiple_of(2) {
+                        hx
+                    } else {
+                        hx * STAR_INNER_RATIO
+                    };
                     let a = PI * k as f32 / 5.0;
                     *p = [r * a.cos(), r * a.sin()];
                 }
@@ -509,7 +513,12 @@ impl Footprint {
 
     /// The outline at `centre`, scaled by `scale` about it and shifted up the picture by
     /// `lift` (world units along +x), in the view's `(-y, x)` coordinates.
-    fn placed(&self, centre: [f32; 2], scale: f32, lift: f32) -> ([[f32; 2]; FOOTPRINT_POINTS], usize) {
+    fn placed(
+        &self,
+        centre: [f32; 2],
+        scale: f32,
+        lift: f32,
+    ) -> ([[f32; 2]; FOOTPRINT_POINTS], usize) {
         let mut out = [[0.0; 2]; FOOTPRINT_POINTS];
         for (o, p) in out.iter_mut().zip(&self.points[..self.len]) {
             *o = view_coords([centre[0] + scale * p[0] + lift, centre[1] + scale * p[1]]);
@@ -549,12 +558,21 @@ fn object_collider(o: &PickPlaceObject, friction: f32) -> ColliderBuilder {
         ObjectShape::Star => {
             let outer = |k: usize| {
                 let a = PI * k as f32 / 5.0;
-                let r = if k % 2 == 0 { hx } else { hx * STAR_INNER_RATIO };
+                let r = if k.is_multiple_of(2) {
+                    hx
+                } else {
+                    hx * STAR_INNER_RATIO
+                };
                 [r * a.cos(), r * a.sin()]
             };
             let kites = (0..5)
                 .map(|tip| {
-                    let corners = [[0.0, 0.0], outer((2 * tip + 9) % 10), outer(2 * tip), outer(2 * tip + 1)];
+                    let corners = [
+                        [0.0, 0.0],
+                        outer((2 * tip + 9) % 10),
+                        outer(2 * tip),
+                        outer(2 * tip + 1),
+                    ];
                     let points: Vec<Vector> = [-hz, hz]
                         .iter()
                         .flat_map(|&z| corners.iter().map(move |p| Vector::new(p[0], p[1], z)))
@@ -751,17 +769,24 @@ impl PickPlace {
         if self.held == Some(i) {
             self.held = None;
         }
-        let rb = &mut self.scene.world.bodies[self.scene.bodies[i]];
-        rb.set_enabled(true);
-        rb.set_position(
-            Pose::from_parts(
-                Vector::new(position[0], position[1], position[2]),
-                Rotation::IDENTITY,
-            ),
-            true,
+        let pose = Pose::from_parts(
+            Vector::new(position[0], position[1], position[2]),
+            Rotation::IDENTITY,
         );
+        let world = &mut self.scene.world;
+        let rb = &mut world.bodies[self.scene.bodies[i]];
+        rb.set_enabled(true);
+        rb.set_position(pose, true);
         rb.set_linvel(Vector::ZERO, true);
         rb.set_angvel(Vector::ZERO, true);
+        // Rapier moves a body's colliders only in its next physics step; picks and places cast
+        // against the colliders, so a pick right after this must already see the new pose.
+        let collider = &mut world.colliders[self.scene.colliders[i]];
+        let local = collider
+            .position_wrt_parent()
+            .copied()
+            .unwrap_or(Pose::IDENTITY);
+        collider.set_position(pose * local);
     }
 
     /// The deepest interpenetration between two objects or an object and the table, in metres
@@ -799,7 +824,11 @@ impl PickPlace {
             let p = self.object_position(i);
             obs[3 + 2 * i] = p[0];
             obs[4 + 2 * i] = p[1];
-            obs[3 + 2 * n + i] = if self.held == Some(i) { CARRY_HEIGHT } else { p[2] };
+            obs[3 + 2 * n + i] = if self.held == Some(i) {
+                CARRY_HEIGHT
+            } else {
+                p[2]
+            };
         }
     }
 
@@ -819,7 +848,11 @@ impl PickPlace {
                     Vector::new(xy[0] + o[0], xy[1] + o[1], CAST_TOP),
                     Vector::new(0.0, 0.0, -1.0),
                 );
-                if let Some(toi) = collider.shape().cast_ray(collider.position(), &ray, 2.0 * CAST_TOP, true) {
+                if let Some(toi) =
+                    collider
+                        .shape()
+                        .cast_ray(collider.position(), &ray, 2.0 * CAST_TOP, true)
+                {
                     if best.is_none_or(|(_, t)| toi < t) {
                         best = Some((i, toi));
                     }
@@ -898,9 +931,7 @@ impl PickPlace {
     /// The number of objects at their goals in stacking order, up to the first that is not.
     fn placed_prefix(&self, obs: &[f32], goal: &[f32]) -> usize {
         let n = self.num_objects();
-        (0..n)
-            .take_while(|&i| self.at_goal(obs, goal, i))
-            .count()
+        (0..n).take_while(|&i| self.at_goal(obs, goal, i)).count()
     }
 
     /// Whether object `i` of state `obs` is at its goal (see the module docs).
@@ -959,7 +990,10 @@ impl Env for PickPlace {
     fn step(&mut self, action: Action<'_>, obs: &mut [f32]) {
         let a = match action {
             Action::Continuous(a) => a,
-            Action::Discrete(k) => panic!("{} takes a continuous (x, y), got index {k}", self.spec.name),
+            Action::Discrete(k) => panic!(
+                "{} takes a continuous (x, y), got index {k}",
+                self.spec.name
+            ),
         };
         assert_eq!(a.len(), 2, "{} takes a 2D action", self.spec.name);
         let (lo, hi) = (self.params.action_low, self.params.action_high);
@@ -1013,13 +1047,22 @@ impl Env for PickPlace {
         let ee = [obs[0], obs[1]];
         let held = obs[2] > 0.5;
         // The end effector's shadow.
-        fill_circle(&mut canvas, &self.view, view_coords(ee), 0.012, [150, 150, 150]);
+        fill_circle(
+            &mut canvas,
+            &self.view,
+            view_coords(ee),
+            0.012,
+            [150, 150, 150],
+        );
         if let Some(g) = goal {
             for i in 0..n {
                 let o = &self.params.objects[i];
                 let top = o.goal_height + o.half_extents[2];
-                let (pts, len) =
-                    self.footprints[i].placed([g[3 + 2 * i], g[4 + 2 * i]], DRAW_SCALE, OBLIQUE * top);
+                let (pts, len) = self.footprints[i].placed(
+                    [g[3 + 2 * i], g[4 + 2 * i]],
+                    DRAW_SCALE,
+                    OBLIQUE * top,
+                );
                 stroke_polygon(&mut canvas, &self.view, &pts[..len], 1.0, o.rgb);
             }
         }
@@ -1039,12 +1082,22 @@ impl Env for PickPlace {
         let order = &mut order[..len];
         order.sort_unstable_by(|&a, &b| obs[3 + 2 * n + a].total_cmp(&obs[3 + 2 * n + b]));
         for &i in order.iter() {
-            self.draw_object(&mut canvas, i, [obs[3 + 2 * i], obs[4 + 2 * i]], obs[3 + 2 * n + i]);
+            self.draw_object(
+                &mut canvas,
+                i,
+                [obs[3 + 2 * i], obs[4 + 2 * i]],
+                obs[3 + 2 * n + i],
+            );
         }
         let ee_lift = OBLIQUE * EE_DRAW_HEIGHT;
         if let Some(i) = held_index {
             let hz = self.params.objects[i].half_extents[2];
-            self.draw_object(&mut canvas, i, [obs[3 + 2 * i], obs[4 + 2 * i]], EE_DRAW_HEIGHT - hz);
+            self.draw_object(
+                &mut canvas,
+                i,
+                [obs[3 + 2 * i], obs[4 + 2 * i]],
+                EE_DRAW_HEIGHT - hz,
+            );
         }
         fill_circle(
             &mut canvas,

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use huge_envs::four_rooms::FourRooms;
 use huge_envs::maze::Maze;
+use huge_envs::pick_place::{BanduParams, PickPlace, StackingParams};
 use huge_envs::pusher::Pusher;
 use huge_envs::{Action, ActionSpace, Env};
 use rand::{Rng, SeedableRng};
@@ -257,4 +258,88 @@ fn a_step_takes_well_under_a_microsecond() {
     let render_us = t.elapsed().as_secs_f64() * 1e6 / 2000.0;
     println!("step {step_ns:.0} ns, oracle {oracle_ns:.0} ns, render {render_us:.1} us ({sum:.1})");
     assert!(step_ns < 1000.0, "step took {step_ns} ns");
+}
+
+/// Pick-and-place steps that keep picking and placing: picks at the objects' starts and goals,
+/// places at random spots near the goals (stacks, falls) and over bare table.
+fn pick_place_actions(env: &PickPlace, n: usize) -> Vec<[f32; 2]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let spots: Vec<[f32; 2]> = env
+        .params()
+        .objects
+        .iter()
+        .flat_map(|o| [o.start, o.goal])
+        .collect();
+    (0..n)
+        .map(|_| {
+            let s = spots[rng.gen_range(0..spots.len())];
+            [
+                s[0] + rng.gen_range(-0.03..0.03),
+                s[1] + rng.gen_range(-0.03..0.03),
+            ]
+        })
+        .collect()
+}
+
+/// Allocations and wall time of `steps` pick-or-place steps (resetting every `horizon`, and a
+/// reset rebuilds the physics world), and whether scoring allocates.
+fn pick_place_cost(env: &mut PickPlace, steps: usize, horizon: usize) -> (f64, f64, f64) {
+    let plan = pick_place_actions(env, steps);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut obs = vec![0.0f32; env.spec().obs_dim];
+    let goal = env.final_goal().to_vec();
+    env.reset(&mut rng, &mut obs);
+    for a in plan.iter().take(horizon) {
+        env.step(Action::Continuous(a), &mut obs);
+    }
+    let (mut step_allocs, mut reset_allocs) = (0, 0);
+    let mut states = Vec::with_capacity(steps);
+    let t = Instant::now();
+    for (i, a) in plan.iter().enumerate() {
+        if i % horizon == 0 {
+            let before = allocations();
+            env.reset(&mut rng, &mut obs);
+            reset_allocs += allocations() - before;
+        }
+        let before = allocations();
+        env.step(Action::Continuous(a), &mut obs);
+        step_allocs += allocations() - before;
+        states.push(obs.clone());
+    }
+    let step_us = t.elapsed().as_secs_f64() * 1e6 / steps as f64;
+    let before = allocations();
+    let total: f32 = states
+        .iter()
+        .map(|s| env.oracle_distance(s, &goal) + env.success(s, &goal))
+        .sum();
+    assert_eq!(allocations() - before, 0, "allocations while scoring");
+    assert!(total.is_finite());
+    let resets = steps.div_ceil(horizon);
+    (
+        step_allocs as f64 / steps as f64,
+        reset_allocs as f64 / resets as f64,
+        step_us,
+    )
+}
+
+/// Block stacking and Bandu step through rapier3d 0.36, which allocates inside each physics
+/// step (its solver's per-step scratch, new contact manifolds), and a step simulates until the
+/// scene is still (at most `max_settle_steps` physics steps); a reset rebuilds the world. This
+/// bounds those allocations (a few per physics step) and checks that the oracle and success
+/// allocate nothing. Prints allocations and microseconds a step (time only meaningful with
+/// `--release`).
+#[test]
+fn pick_and_place_allocate_only_inside_rapier_and_boundedly() {
+    for mut env in [
+        PickPlace::stacking(StackingParams::stacking()).unwrap(),
+        PickPlace::bandu(BanduParams::default()).unwrap(),
+    ] {
+        let (per_step, per_reset, step_us) = pick_place_cost(&mut env, 200, 10);
+        println!(
+            "{}: {per_step:.1} allocations a step, {per_reset:.0} a reset, {step_us:.0} us a step",
+            env.spec().name
+        );
+        let max = env.params().max_settle_steps as f64;
+        assert!(per_step <= 4.0 * max, "{per_step} allocations a step");
+    }
 }
