@@ -6,12 +6,13 @@
 //! observation ([`EnvSpec::goal_range`]).
 //!
 //! Stepping allocates nothing: observations are written into caller-owned buffers. (The physics
-//! engine of the pusher, block stacking and Bandu, rapier, allocates a little inside each of its
-//! steps, and the 3D benchmarks rebuild their physics world at reset; see [`pusher`] and
-//! [`pick_place`].)
+//! engine of the pusher, block stacking, Bandu and the kitchen, rapier, allocates a little inside
+//! each of its steps, and the 3D benchmarks rebuild their physics world at reset; see [`pusher`],
+//! [`pick_place`] and [`kitchen`].)
 
 pub mod four_rooms;
 pub mod geometry;
+pub mod kitchen;
 pub mod maze;
 pub mod pick_place;
 pub mod pusher;

@@ -6,6 +6,7 @@ use std::cell::Cell;
 use std::time::Instant;
 
 use huge_envs::four_rooms::FourRooms;
+use huge_envs::kitchen::Kitchen;
 use huge_envs::maze::Maze;
 use huge_envs::pick_place::{BanduParams, PickPlace, StackingParams};
 use huge_envs::pusher::Pusher;
@@ -342,4 +343,28 @@ fn pick_and_place_allocate_only_inside_rapier_and_boundedly() {
         let max = env.params().max_settle_steps as f64;
         assert!(per_step <= 4.0 * max, "{per_step} allocations a step");
     }
+}
+
+/// The kitchen steps through rapier3d 0.36 (8 physics steps a step), which allocates inside each
+/// physics step; the doors are put back on their joints after each step (a mutable access that
+/// queues them in rapier's modified list). This bounds the allocations a step, checks that the
+/// oracle and success allocate nothing, and prints microseconds a step (meaningful with
+/// `--release`).
+#[test]
+fn the_kitchen_allocates_only_inside_rapier_and_boundedly() {
+    let mut env = Kitchen::default();
+    let steps = 2_000;
+    let t = Instant::now();
+    let n = step_allocations(&mut env, steps, 100);
+    let us = t.elapsed().as_secs_f64() * 1e6 / (steps + 100) as f64;
+    let substeps = env.params().substeps;
+    println!(
+        "kitchen: {:.2} allocations a step (resets included), {us:.0} us a step",
+        n as f64 / steps as f64
+    );
+    // A reset rebuilds the world (a few hundred allocations, every 100 steps).
+    assert!(
+        n <= steps * (4 * substeps + 10),
+        "{n} allocations in {steps} steps"
+    );
 }
