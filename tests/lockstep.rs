@@ -238,5 +238,15 @@ fn every_shipped_config_checks_and_runs_a_few_episodes() {
         names.push(config.env.name());
     }
     names.sort();
-    assert_eq!(names, ["four_rooms", "maze", "pusher"]);
+    assert_eq!(
+        names,
+        [
+            "bandu",
+            "block_stacking",
+            "four_rooms",
+            "kitchen",
+            "maze",
+            "pusher"
+        ]
+    );
 }

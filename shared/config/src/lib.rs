@@ -5,7 +5,9 @@
 //! `--set key=value` overrides go through the same checks as the file.
 
 use huge_envs::four_rooms::FourRoomsParams;
+use huge_envs::kitchen::KitchenParams;
 use huge_envs::maze::MazeParams;
+use huge_envs::pick_place::{BanduParams, PickPlace, StackingParams};
 use huge_envs::pusher::PusherParams;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -58,6 +60,9 @@ pub enum EnvConfig {
     FourRooms(FourRoomsParams),
     Maze(MazeParams),
     Pusher(PusherParams),
+    Kitchen(KitchenParams),
+    BlockStacking(StackingParams),
+    Bandu(BanduParams),
 }
 
 impl EnvConfig {
@@ -66,6 +71,9 @@ impl EnvConfig {
             EnvConfig::FourRooms(_) => "four_rooms",
             EnvConfig::Maze(_) => "maze",
             EnvConfig::Pusher(_) => "pusher",
+            EnvConfig::Kitchen(_) => "kitchen",
+            EnvConfig::BlockStacking(_) => "block_stacking",
+            EnvConfig::Bandu(_) => "bandu",
         }
     }
 
@@ -80,6 +88,13 @@ impl EnvConfig {
             EnvConfig::Pusher(p) => {
                 Box::new(huge_envs::pusher::Pusher::new(p.clone()).expect("validated params"))
             }
+            EnvConfig::Kitchen(p) => {
+                Box::new(huge_envs::kitchen::Kitchen::new(p.clone()).expect("validated params"))
+            }
+            EnvConfig::BlockStacking(p) => {
+                Box::new(PickPlace::stacking(p.clone()).expect("validated params"))
+            }
+            EnvConfig::Bandu(p) => Box::new(PickPlace::bandu(p.clone()).expect("validated params")),
         }
     }
 }
@@ -394,6 +409,9 @@ impl RunConfig {
             EnvConfig::FourRooms(p) => p.validate(),
             EnvConfig::Maze(p) => p.validate(),
             EnvConfig::Pusher(p) => p.validate(),
+            EnvConfig::Kitchen(p) => p.validate(),
+            EnvConfig::BlockStacking(p) => p.validate(),
+            EnvConfig::Bandu(p) => p.validate(),
         };
         checked.map_err(|e| match e.split_once(": ") {
             Some((field, message)) => (format!("env.{field}"), message.to_owned()),
