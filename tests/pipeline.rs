@@ -67,7 +67,9 @@ fn trajectories_and_labels_are_neither_lost_nor_duplicated_between_processes() {
 #[test]
 fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
     let (_t, dir) = tempdir();
-    let child = start_run(&dir, &["run.timesteps=20000"]);
+    // A restarted learner starts with an empty replay buffer, and the run's budget is honest
+    // across restarts (the workers resume their step counts): room for both.
+    let child = start_run(&dir, &["run.timesteps=40000"]);
     for victim in ["rollout-0", "learner"] {
         wait_until(Duration::from_secs(60), "episodes before the kill", || {
             dir.join("status/rollout-0.json").exists()
@@ -82,13 +84,25 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
                     .any(|a| a.name == victim && a.restarts >= 1 && a.pid != pid && a.pid != 0)
             })
         });
+        // Regression: the new incarnation's first heartbeat once overwrote the counters it
+        // was to resume from (versions, episodes), before it had read them.
+        wait_until(
+            Duration::from_secs(30),
+            "the new incarnation to count itself",
+            || {
+                let s = status(&dir, victim);
+                s.pid != pid && s.counters.get("incarnation") == Some(&1)
+            },
+        );
     }
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(180));
     assert!(ok, "{out}");
     assert!(
         summary(&dir)["to_success"].is_object(),
-        "not solved after the kills: {}",
-        summary(&dir)
+        "not solved after the kills: {}\nrollout: {:?}\nlearner: {:?}",
+        summary(&dir),
+        status(&dir, "rollout-0"),
+        status(&dir, "learner"),
     );
     assert!(
         huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
@@ -185,11 +199,13 @@ fn a_labeller_can_attach_answer_detach_and_attach_again() {
     };
     let (ok, out) = wait_with_timeout(attach(), Duration::from_secs(60));
     assert!(ok, "first attach: {out}");
-    let first = counter(&dir, "selector", "labels");
-    assert!(
-        first >= 20,
-        "the selector got {first} labels from the first visit"
+    // The selector reports on its next heartbeat.
+    wait_until(
+        Duration::from_secs(20),
+        "the first visit's 20 labels",
+        || counter(&dir, "selector", "labels") >= 20,
     );
+    let first = counter(&dir, "selector", "labels");
     let (ok, out) = wait_with_timeout(attach(), Duration::from_secs(60));
     assert!(ok, "second attach: {out}");
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(120));

@@ -333,3 +333,67 @@ fn a_person_in_a_headless_browser_answers_by_click_and_by_key_and_lets_one_quest
     );
     assert_eq!(counter(&dir, "selector", "labels"), 2);
 }
+
+fn stored_preferences(dir: &Path) -> usize {
+    label_rows(dir)
+        .iter()
+        .filter(|r| r.published && (r.answer == "left" || r.answer == "right"))
+        .count()
+}
+
+#[test]
+fn a_selector_killed_mid_run_comes_back_with_every_stored_label() {
+    let (_t, dir) = tempdir();
+    let run = start_people_run(&dir, &[]);
+    let (web, url) = start_web_labeller(&dir, &[]);
+    let mut annotator = Command::new(env!("CARGO_BIN_EXE_huge"))
+        .args(["annotate", "--run"])
+        .arg(&dir)
+        .args(["--url", &url, "--name", "bot"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_until(Duration::from_secs(120), "40 labels", || {
+        dir.join("status/selector.json").exists() && counter(&dir, "selector", "labels") >= 40
+    });
+    let pid = status(&dir, "selector").pid;
+    kill9(pid);
+    wait_until(Duration::from_secs(60), "the selector's restart", || {
+        let s = status(&dir, "selector");
+        s.pid != pid && s.counters.get("incarnation").copied().unwrap_or(0) >= 1
+    });
+    let recovered = counter(&dir, "selector", "recovered_labels");
+    assert!(
+        recovered >= 40,
+        "the restarted selector took {recovered} labels from the database"
+    );
+    // Labelling goes on with the new incarnation; then everyone stops.
+    let more = counter(&dir, "selector", "labels") + 20;
+    wait_until(Duration::from_secs(120), "20 more labels", || {
+        counter(&dir, "selector", "labels") >= more
+    });
+    let _ = annotator.kill();
+    let _ = annotator.wait();
+    std::thread::sleep(Duration::from_millis(500));
+    let stored = stored_preferences(&dir);
+    // The selector keeps every comparison it has (below its ring buffer's 1000 + 200).
+    wait_until(
+        Duration::from_secs(40),
+        "the selector to hold every stored label",
+        || {
+            status(&dir, "selector")
+                .values
+                .get("comparisons")
+                .copied()
+                .unwrap_or(0.0) as usize
+                >= stored
+        },
+    );
+    stop_run(run, web);
+    let held = status(&dir, "selector").values["comparisons"] as usize;
+    assert_eq!(
+        held, stored,
+        "each stored preference is one comparison, none twice"
+    );
+}

@@ -199,7 +199,12 @@ impl SelectorActor {
 
     /// Trains on the stored comparisons and bumps the published version.
     pub fn train_round(&mut self) -> RoundStats {
-        let stats = self.trainer.train_round(&mut self.rng);
+        self.train_round_with(|| {})
+    }
+
+    /// As [`SelectorActor::train_round`], calling `between` after every Adam step.
+    pub fn train_round_with(&mut self, between: impl FnMut()) -> RoundStats {
+        let stats = self.trainer.train_round_with(&mut self.rng, between);
         if !stats.loss.is_nan() {
             self.version += 1;
         }

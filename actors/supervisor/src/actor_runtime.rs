@@ -18,6 +18,8 @@ pub struct ActorRuntime {
     stop_requested: bool,
     /// Attached labellers may leave after this many labels.
     max_labels: Option<u64>,
+    /// The status an earlier incarnation of this actor left (default for the first one).
+    previous: ActorStatus,
 }
 
 impl ActorRuntime {
@@ -53,6 +55,9 @@ impl ActorRuntime {
             ..Default::default()
         };
         let status_path = crate::status::status_dir(&run_dir).join(format!("{name}.json"));
+        // Read before the first heartbeat overwrites it: a restarted actor resumes its
+        // counters and versions from there.
+        let previous = crate::status::read_json(&status_path).unwrap_or_default();
         let mut rt = ActorRuntime {
             run_dir,
             status_path,
@@ -62,9 +67,15 @@ impl ActorRuntime {
             terminate,
             stop_requested: false,
             max_labels,
+            previous,
         };
         rt.beat_now()?;
         Ok(rt)
+    }
+
+    /// What the earlier incarnation of this actor had written when it died or stopped.
+    pub fn previous(&self) -> &ActorStatus {
+        &self.previous
     }
 
     /// True once the supervisor asked to stop (stop file) or SIGTERM arrived.
@@ -111,7 +122,12 @@ impl ActorRuntime {
         self.status.counters.insert(counter.to_owned(), n);
     }
 
+    /// Sets a value; a NaN or infinity removes it (JSON cannot carry them).
     pub fn set(&mut self, value: &str, v: f64) {
-        self.status.values.insert(value.to_owned(), v);
+        if v.is_finite() {
+            self.status.values.insert(value.to_owned(), v);
+        } else {
+            self.status.values.remove(value);
+        }
     }
 }

@@ -15,7 +15,6 @@
 
 use crate::actor_runtime::ActorRuntime;
 use crate::pipeline::keys;
-use crate::status::{read_json, status_dir, ActorStatus};
 use anyhow::{Context, Result};
 use huge_config::{Algorithm, RunConfig};
 use huge_ipc::{RunId, RunNode, Waiter, WakeSource};
@@ -55,11 +54,6 @@ pub fn create_run_id(run_dir: &Path) -> Result<RunId> {
     Ok(id)
 }
 
-/// Counters of an earlier incarnation of this actor (after a restart), so versions stay monotone.
-fn previous_status(run_dir: &Path, name: &str) -> ActorStatus {
-    read_json(&status_dir(run_dir).join(format!("{name}.json"))).unwrap_or_default()
-}
-
 fn role_seed(seed: u64, role: u64, incarnation: u64) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
         .wrapping_add(role)
@@ -79,7 +73,7 @@ fn env_facts(config: &RunConfig) -> (usize, std::ops::Range<usize>, ActionKind, 
 }
 
 pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -> Result<()> {
-    let before = previous_status(run_dir, "learner");
+    let before = rt.previous().clone();
     let incarnation = before.counters.get("incarnation").map_or(0, |n| n + 1);
     rt.set_counter("incarnation", incarnation);
     let (obs_dim, goal_range, actions, _) = env_facts(config);
@@ -165,6 +159,10 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
     rt.beat_now()
 }
 
+/// A rollout worker that waits this long for a learner whose version does not move takes
+/// the learner for restarted and starts counting afresh from its version.
+const LEARNER_STALL: Duration = Duration::from_secs(5);
+
 pub fn run_rollout(
     config: &RunConfig,
     run_dir: &Path,
@@ -172,7 +170,7 @@ pub fn run_rollout(
     rt: &mut ActorRuntime,
 ) -> Result<()> {
     let name = format!("rollout-{index}");
-    let before = previous_status(run_dir, &name);
+    let before = rt.previous().clone();
     let incarnation = before.counters.get("incarnation").map_or(0, |n| n + 1);
     rt.set_counter("incarnation", incarnation);
     // A restarted worker keeps counting where it stopped: its totals are the run's budget.
@@ -193,6 +191,8 @@ pub fn run_rollout(
     let workers = p.rollout_workers as f64;
     let eval_every = (config.eval.every_episodes / p.rollout_workers).max(1) as u64;
     let mut steps_after_random = 0.0f64;
+    // Since when, and at which version, the learner has not moved while this worker waits.
+    let mut stall: Option<(Instant, f64)> = None;
     // Returns true when new policy weights were loaded.
     let load_latest = |worker: &mut RolloutWorker| -> Result<bool> {
         let mut got_policy = false;
@@ -232,17 +232,29 @@ pub fn run_rollout(
         let random_phase = worker.episodes < config.rollout.random_episodes as u64;
         // Bounded ratio: wait while the learner lags more than one episode behind.
         if p.updates_per_step > 0.0 && !random_phase {
+            let version = worker.versions().0 as f64;
             let owed =
                 p.updates_per_step * (steps_after_random * workers - config.rollout.horizon as f64);
-            if (worker.versions().0 as f64) < owed {
-                rt.set(
-                    "queue_waiting_for_learner",
-                    owed - worker.versions().0 as f64,
-                );
-                waiter.wait(&[&policy as &dyn WakeSource], rt.until_next_beat())?;
-                rt.beat()?;
-                continue;
+            if version < owed {
+                rt.set("queue_waiting_for_learner", owed - version);
+                // A learner that makes no progress at all while we wait has lost the steps
+                // it owes us (it restarted: what was sent to the dead one is gone, and its
+                // replay buffer starts empty). Forgive the debt and go on with an episode
+                // (the learner needs one to move at all) rather than wait for ever.
+                let stalled = stall.get_or_insert((Instant::now(), version));
+                if stalled.1 != version {
+                    *stalled = (Instant::now(), version);
+                }
+                if stalled.0.elapsed() < LEARNER_STALL {
+                    waiter.wait(&[&policy as &dyn WakeSource], rt.until_next_beat())?;
+                    rt.beat()?;
+                    continue;
+                }
+                steps_after_random =
+                    (version / p.updates_per_step + config.rollout.horizon as f64) / workers;
+                rt.add("learner_resyncs", 1);
             }
+            stall = None;
         }
         let t = worker.explore_episode();
         trajectories.publish(&t)?;
@@ -280,7 +292,7 @@ fn evaluate(worker: &mut RolloutWorker, config: &RunConfig, rt: &mut ActorRuntim
 }
 
 pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -> Result<()> {
-    let before = previous_status(run_dir, "selector");
+    let before = rt.previous().clone();
     let incarnation = before.counters.get("incarnation").map_or(0, |n| n + 1);
     rt.set_counter("incarnation", incarnation);
     let (obs_dim, _, _, final_goal) = env_facts(config);
@@ -309,6 +321,9 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
         None => 0,
     };
     rt.set_counter("replayed_labels", replayed as u64);
+    // Counted per incarnation: what this trainer took from the database (a restart's catch-up
+    // and answers to an earlier incarnation's queries).
+    rt.set_counter("recovered_labels", recovered as u64);
     let node = RunNode::join(&run, "selector")?;
     let trajectories = node.trajectory_subscriber()?;
     let label_in = node.label_subscriber()?;
@@ -326,7 +341,9 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
     let mut last_round_at: Option<Instant> = None;
     let mut round: Option<(Instant, Vec<u64>)> = None;
     if uses_selector && selector.comparisons() > 0 && (recovered > 0 || replayed > 0) {
-        let stats = selector.train_round();
+        let stats = selector.train_round_with(|| {
+            let _ = rt.beat();
+        });
         if !stats.loss.is_nan() {
             rounds += 1;
             weights.publish(&WeightSnapshot {
@@ -396,7 +413,11 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
                 }
                 round = None;
                 rt.add("recovered_labels", label_db.sync(&mut selector)? as u64);
-                let stats = selector.train_round();
+                // A round can take seconds on a busy machine: keep the heartbeat going, or
+                // the supervisor would take the trainer for hung.
+                let stats = selector.train_round_with(|| {
+                    let _ = rt.beat();
+                });
                 if !stats.loss.is_nan() {
                     rounds += 1;
                     weights.publish(&WeightSnapshot {
@@ -416,6 +437,7 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
         rt.set_counter("timed_out", selector.counts.timed_out);
         rt.set("queue_pending_queries", selector.pending_queries() as f64);
         rt.set("selector_version", rounds as f64);
+        rt.set("comparisons", selector.comparisons() as f64);
         rt.beat()?;
     }
     // Producers stopped first: count what is still queued so nothing goes unaccounted.

@@ -26,8 +26,17 @@ pub struct ActorStatus {
     pub started_unix: f64,
     /// Monotone counters (env_steps, episodes, updates, labels, dropped_*, ...).
     pub counters: BTreeMap<String, u64>,
-    /// Last values (policy_version, eval_success, ...).
+    /// Last values (policy_version, eval_success, ...). A value that is not a number (JSON
+    /// has no NaN: serde writes null) is left out when read, rather than failing the read.
+    #[serde(deserialize_with = "finite_values")]
     pub values: BTreeMap<String, f64>,
+}
+
+fn finite_values<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<BTreeMap<String, f64>, D::Error> {
+    let raw = BTreeMap::<String, Option<f64>>::deserialize(d)?;
+    Ok(raw.into_iter().filter_map(|(k, v)| Some((k, v?))).collect())
 }
 
 /// The supervisor's view of one actor.
@@ -111,4 +120,22 @@ pub fn rate(before: &ActorStatus, after: &ActorStatus, counter: &str) -> Option<
     let dt = after.heartbeat_unix - before.heartbeat_unix;
     let (a, b) = (before.counters.get(counter)?, after.counters.get(counter)?);
     (dt > 0.0 && b >= a).then(|| (b - a) as f64 / dt)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression: a NaN value (written as null) made the whole status unreadable, so a
+    /// restarted actor lost the counters it resumes from.
+    #[test]
+    fn a_status_with_a_null_value_still_reads_with_its_counters() {
+        let text = r#"{"name": "rollout-0", "role": "rollout", "pid": 7, "heartbeat_unix": 1.0,
+            "started_unix": 0.5, "counters": {"incarnation": 0, "episodes": 12},
+            "values": {"eval_success": null, "policy_version": 3.0}}"#;
+        let s: ActorStatus = serde_json::from_str(text).unwrap();
+        assert_eq!(s.counters["episodes"], 12);
+        assert_eq!(s.values.get("policy_version"), Some(&3.0));
+        assert!(!s.values.contains_key("eval_success"));
+    }
 }

@@ -154,6 +154,16 @@ impl SelectorTrainer {
 
     /// `steps_per_round` Adam steps on random minibatches of the training comparisons.
     pub fn train_round(&mut self, rng: &mut impl Rng) -> RoundStats {
+        self.train_round_with(rng, || {})
+    }
+
+    /// As [`SelectorTrainer::train_round`], calling `between` after every step (an actor
+    /// keeps its heartbeat going through a long round).
+    pub fn train_round_with(
+        &mut self,
+        rng: &mut impl Rng,
+        mut between: impl FnMut(),
+    ) -> RoundStats {
         if self.train.is_empty() {
             return RoundStats {
                 loss: f32::NAN,
@@ -169,6 +179,7 @@ impl SelectorTrainer {
             self.optimizer
                 .backward_step_clip_norm(&loss, self.settings.max_grad_norm);
             loss_sum += loss.double_value(&[]);
+            between();
         }
         self.rounds += 1;
         RoundStats {
