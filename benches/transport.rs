@@ -1,19 +1,48 @@
 //! Trajectory and weight hand-off between two threads over the project's iceoryx2 ports,
 //! against the same data serialized with serde (bincode) over a Unix domain socket, in the
-//! same run: `./huge bench --bench transport`.
+//! same run: `./huge bench --bench transport`. At the end it prints each ratio
+//! (baseline median / iceoryx2 median) from criterion's estimates of this run.
 //!
-//! Each iteration is a round trip: the payload goes one way, a 16-byte label comes back, and
-//! both receivers block in the kernel (a WaitSet for iceoryx2, `read` for the socket), as
-//! the actors do. Half a round trip is an upper bound of the one-way hand-off.
+//! Payloads: a 64 KiB trajectory (a state trajectory), a 600 KiB one (the image case), and a
+//! 3 MB weight snapshot (the paper's policy is 849k parameters = 3.4 MB). Every receiver blocks
+//! in the kernel (a WaitSet for iceoryx2, `read` for the socket), as the actors do; nothing
+//! spins. Groups:
+//!
+//! - `transport_one_way`: the sender stamps the send time into the message header, the
+//!   receiver takes the clock when the message is in its hands (for the socket: read and
+//!   deserialized) and sends the difference back; the bench reports those one-way times. One
+//!   message in flight at a time, so this includes the receiver's wake-up.
+//! - `transport_round_trip`: payload one way, a 16-byte label back.
+//! - `transport_stream`: back-to-back trajectories, the receiver acknowledging only the last of
+//!   each batch: the time per message when wake-ups are shared (throughput; not for the
+//!   weights, whose topic keeps only the newest snapshot).
+//! - `transport_same_thread`: iceoryx2 only, publish then wait-and-receive on one thread: the
+//!   hand-off's own cost (copy in, send, notify, take the notification, receive) without a
+//!   context switch, the figure to hold against iceoryx2's busy-wait benchmark.
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+mod common;
+
+use criterion::{criterion_group, BenchmarkId, Criterion, Throughput};
 use huge_ipc::{RunId, RunNode, Waiter, WakeSource};
 use huge_protocol::{Answer, EpisodeKind, Label, Model, Trajectory};
 use serde::{Deserialize, Serialize};
 use std::io::{Read, Write};
 use std::os::unix::net::UnixStream;
 use std::sync::mpsc;
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
+
+/// Nanoseconds since a process-wide origin: both threads read the same monotonic clock.
+fn now_ns() -> u64 {
+    static ORIGIN: OnceLock<Instant> = OnceLock::new();
+    ORIGIN.get_or_init(Instant::now).elapsed().as_nanos() as u64
+}
+
+/// What the receiver does with a message, carried in a header field (`policy_version` of a
+/// trajectory; weights always get `ACK`).
+const ACK: u64 = 1;
+const SILENT: u64 = 0;
+const STOP: u64 = 2;
 
 /// A trajectory of `floats` payload floats (4-D states, 1-D actions).
 fn trajectory(floats: usize) -> Trajectory {
@@ -25,7 +54,13 @@ fn trajectory(floats: usize) -> Trajectory {
     t
 }
 
-/// The serialized baseline's message: the same fields, with serde.
+/// Payload bytes of a trajectory (goal, states, actions), for criterion's throughput.
+fn bytes_of(t: &Trajectory) -> usize {
+    4 * (t.commanded_goal.len() + t.states.len() + t.actions.len())
+}
+
+/// The serialized baseline's message: the same fields, with serde. `episode` carries the send
+/// stamp and `policy_version` the instruction, as in the iceoryx2 header.
 #[derive(Serialize, Deserialize)]
 struct WireTrajectory {
     worker: u32,
@@ -39,11 +74,109 @@ struct WireTrajectory {
     actions: Vec<f32>,
 }
 
+/// The three ways of driving one transport, so that both transports run the same loops.
+trait Link {
+    /// Sends the payload stamped `stamp_ns`, with instruction `what`.
+    fn send(&mut self, stamp_ns: u64, what: u64);
+    /// Blocks until the receiver's answer arrives; returns the one-way time it measured.
+    fn answer(&mut self) -> u64;
+}
+
+fn one_way(link: &mut impl Link, iters: u64) -> Duration {
+    let mut total = 0;
+    for _ in 0..iters {
+        link.send(now_ns(), ACK);
+        total += link.answer();
+    }
+    Duration::from_nanos(total)
+}
+
+fn round_trip(link: &mut impl Link, iters: u64) -> Duration {
+    let start = Instant::now();
+    for _ in 0..iters {
+        link.send(now_ns(), ACK);
+        link.answer();
+    }
+    start.elapsed()
+}
+
+fn stream(link: &mut impl Link, iters: u64) -> Duration {
+    let start = Instant::now();
+    for i in 0..iters {
+        link.send(now_ns(), if i + 1 == iters { ACK } else { SILENT });
+    }
+    link.answer();
+    start.elapsed()
+}
+
+fn bench_link(
+    c: &mut Criterion,
+    transport: &str,
+    payload: &str,
+    bytes: usize,
+    link: &mut impl Link,
+    streams: bool,
+) {
+    type Loop<L> = fn(&mut L, u64) -> Duration;
+    let mut loops: Vec<(&str, Loop<_>)> = vec![
+        ("transport_one_way", one_way),
+        ("transport_round_trip", round_trip),
+    ];
+    if streams {
+        loops.push(("transport_stream", stream));
+    }
+    for (group_name, run) in loops {
+        let mut group = c.benchmark_group(group_name);
+        group.throughput(Throughput::Bytes(bytes as u64));
+        group.bench_function(BenchmarkId::new(transport, payload), |b| {
+            b.iter_custom(|iters| run(link, iters))
+        });
+        group.finish();
+    }
+}
+
+/// The iceoryx2 side: a publisher of trajectories or weights, and the label subscriber the
+/// echo thread answers on.
+struct Iceoryx2 {
+    trajectories: huge_ipc::TrajectoryPublisher,
+    weights_out: huge_ipc::WeightPublisher,
+    labels: huge_ipc::LabelSubscriber,
+    waiter: Waiter,
+    t: Trajectory,
+    w: Vec<f32>,
+    weights: bool,
+    _node: RunNode,
+}
+
+impl Link for Iceoryx2 {
+    fn send(&mut self, stamp_ns: u64, what: u64) {
+        if self.weights {
+            self.weights_out.publish_weights(stamp_ns, &self.w).unwrap();
+        } else {
+            self.t.episode = stamp_ns;
+            self.t.policy_version = what;
+            self.trajectories.publish(&self.t).unwrap();
+        }
+    }
+
+    fn answer(&mut self) -> u64 {
+        loop {
+            if let Some(label) = self.labels.receive().unwrap() {
+                return label.query_id;
+            }
+            self.waiter
+                .wait(&[&self.labels as &dyn WakeSource], Duration::from_secs(5))
+                .unwrap();
+        }
+    }
+}
+
 fn bench_iceoryx2(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
     let run = RunId::new(&format!("bench-{}-{floats}", std::process::id())).unwrap();
     let (ready_tx, ready_rx) = mpsc::channel();
     let echo_run = run.clone();
-    // The echo side: receive the payload, touch it, answer with a label.
+    // The receiving side: takes each message as it comes, measures its one-way time, answers
+    // when asked to with a label carrying that time.
     let echo = std::thread::spawn(move || {
         let node = RunNode::join(&echo_run, "echo").unwrap();
         let trajectories = node.trajectory_subscriber().unwrap();
@@ -58,23 +191,29 @@ fn bench_iceoryx2(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
                     Duration::from_secs(1),
                 )
                 .unwrap();
-            // The last float of a payload is its marker: 0 ends the echo.
-            let mut marker = None;
+            let mut answer = None;
             while let Some(t) = trajectories.receive().unwrap() {
-                marker = Some(t.states()[t.states().len() - 1] as u64);
+                let one_way = now_ns() - t.episode();
+                // Touch the payload's end, as a consumer reading it would.
+                std::hint::black_box(t.states()[t.states().len() - 1]);
+                match t.policy_version() {
+                    STOP => return,
+                    ACK => answer = Some(one_way),
+                    _ => {}
+                }
             }
             if let Some(w) = weights_in.receive_latest().unwrap() {
-                marker = Some(w.weights()[w.weights().len() - 1] as u64);
+                let one_way = now_ns() - w.version();
+                std::hint::black_box(w.weights()[w.weights().len() - 1]);
+                answer = Some(one_way);
             }
-            match marker {
-                Some(0) => return,
-                Some(v) => labels
+            if let Some(ns) = answer {
+                labels
                     .publish(&Label {
-                        query_id: v,
+                        query_id: ns,
                         answer: Answer::Left,
                     })
-                    .unwrap(),
-                None => {}
+                    .unwrap();
             }
         }
     });
@@ -83,112 +222,195 @@ fn bench_iceoryx2(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
     let trajectories = node.trajectory_publisher(floats).unwrap();
     let weights_out = node.weight_publisher(Model::Policy, floats).unwrap();
     let labels = node.label_subscriber().unwrap();
-    let waiter = Waiter::new().unwrap();
     while trajectories.consumers() == 0 || weights_out.consumers() == 0 {
         std::thread::sleep(Duration::from_millis(10));
     }
-    let mut t = trajectory(floats);
-    let mut w = vec![1.0f32; floats];
-    let mut group = c.benchmark_group("transport_round_trip");
-    group.throughput(Throughput::Bytes((floats * 4) as u64));
-    group.bench_function(BenchmarkId::new("iceoryx2", name), |b| {
-        b.iter_custom(|iters| {
-            let start = Instant::now();
-            for i in 0..iters {
-                let marker = (i % 1000 + 1) as f32;
-                if weights {
-                    *w.last_mut().unwrap() = marker;
-                    weights_out.publish_weights(i + 1, &w).unwrap();
-                } else {
-                    *t.states.last_mut().unwrap() = marker;
-                    trajectories.publish(&t).unwrap();
-                }
-                loop {
-                    if labels.receive().unwrap().is_some() {
-                        break;
-                    }
-                    waiter
-                        .wait(&[&labels as &dyn WakeSource], Duration::from_secs(1))
-                        .unwrap();
-                }
-            }
-            start.elapsed()
-        })
-    });
-    group.finish();
-    // Stop the echo thread: a payload ending in 0.
-    *t.states.last_mut().unwrap() = 0.0;
-    trajectories.publish(&t).unwrap();
+    let t = trajectory(floats);
+    let bytes = if weights { floats * 4 } else { bytes_of(&t) };
+    let mut link = Iceoryx2 {
+        trajectories,
+        weights_out,
+        labels,
+        waiter: Waiter::new().unwrap(),
+        t,
+        w: vec![1.0f32; floats],
+        weights,
+        _node: node,
+    };
+    bench_link(c, "iceoryx2", name, bytes, &mut link, !weights);
+    link.weights = false;
+    link.send(0, STOP);
     echo.join().unwrap();
 }
 
-fn bench_socket(c: &mut Criterion, name: &str, floats: usize) {
-    let (mut a, mut b_sock) = UnixStream::pair().unwrap();
+/// The baseline: length-prefixed bincode over a Unix domain socket pair.
+struct Socket {
+    stream: UnixStream,
+    wire: WireTrajectory,
+    reply: Vec<u8>,
+}
+
+impl Link for Socket {
+    fn send(&mut self, stamp_ns: u64, what: u64) {
+        self.wire.episode = stamp_ns;
+        self.wire.policy_version = what;
+        let bytes = bincode::serialize(&self.wire).unwrap();
+        self.stream
+            .write_all(&(bytes.len() as u64).to_le_bytes())
+            .unwrap();
+        self.stream.write_all(&bytes).unwrap();
+    }
+
+    fn answer(&mut self) -> u64 {
+        let mut len = [0u8; 8];
+        self.stream.read_exact(&mut len).unwrap();
+        self.reply.resize(u64::from_le_bytes(len) as usize, 0);
+        self.stream.read_exact(&mut self.reply).unwrap();
+        let (one_way, _): (u64, u8) = bincode::deserialize(&self.reply).unwrap();
+        one_way
+    }
+}
+
+fn bench_socket(c: &mut Criterion, name: &str, floats: usize, streams: bool) {
+    let (a, mut b_sock) = UnixStream::pair().unwrap();
     let echo = std::thread::spawn(move || {
         let mut len = [0u8; 8];
         let mut buf = Vec::new();
         loop {
-            if b_sock.read_exact(&mut len).is_err() {
-                return;
-            }
+            b_sock.read_exact(&mut len).unwrap();
             buf.resize(u64::from_le_bytes(len) as usize, 0);
             b_sock.read_exact(&mut buf).unwrap();
             let t: WireTrajectory = bincode::deserialize(&buf).unwrap();
-            let label = bincode::serialize(&(t.states[t.states.len() - 1] as u64, 0u8)).unwrap();
-            b_sock
-                .write_all(&(label.len() as u64).to_le_bytes())
-                .unwrap();
-            b_sock.write_all(&label).unwrap();
+            let one_way = now_ns() - t.episode;
+            std::hint::black_box(t.states[t.states.len() - 1]);
+            match t.policy_version {
+                STOP => return,
+                ACK => {
+                    let label = bincode::serialize(&(one_way, 0u8)).unwrap();
+                    b_sock
+                        .write_all(&(label.len() as u64).to_le_bytes())
+                        .unwrap();
+                    b_sock.write_all(&label).unwrap();
+                }
+                _ => {}
+            }
         }
     });
     let t = trajectory(floats);
-    let mut wire = WireTrajectory {
-        worker: 0,
-        episode: 0,
-        policy_version: 0,
-        selector_version: 0,
-        obs_dim: 4,
-        action_dim: 1,
-        commanded_goal: t.commanded_goal.clone(),
-        states: t.states.clone(),
-        actions: t.actions.clone(),
-    };
-    let mut group = c.benchmark_group("transport_round_trip");
-    group.throughput(Throughput::Bytes((floats * 4) as u64));
-    group.bench_function(
-        BenchmarkId::new("serde_bincode_unix_socket", name),
-        |bench| {
-            let mut reply = Vec::new();
-            bench.iter(|| {
-                *wire.states.last_mut().unwrap() += 1.0;
-                let bytes = bincode::serialize(&wire).unwrap();
-                a.write_all(&(bytes.len() as u64).to_le_bytes()).unwrap();
-                a.write_all(&bytes).unwrap();
-                let mut len = [0u8; 8];
-                a.read_exact(&mut len).unwrap();
-                reply.resize(u64::from_le_bytes(len) as usize, 0);
-                a.read_exact(&mut reply).unwrap();
-                let _: (u64, u8) = bincode::deserialize(&reply).unwrap();
-            })
+    let bytes = bytes_of(&t);
+    let mut link = Socket {
+        stream: a,
+        wire: WireTrajectory {
+            worker: 0,
+            episode: 0,
+            policy_version: 0,
+            selector_version: 0,
+            obs_dim: 4,
+            action_dim: 1,
+            commanded_goal: t.commanded_goal.clone(),
+            states: t.states.clone(),
+            actions: t.actions.clone(),
         },
+        reply: Vec::new(),
+    };
+    bench_link(
+        c,
+        "serde_bincode_unix_socket",
+        name,
+        bytes,
+        &mut link,
+        streams,
     );
-    group.finish();
-    drop(a);
+    link.send(0, STOP);
     echo.join().unwrap();
 }
 
+/// Publish and receive on one thread: the hand-off's cost without a context switch.
+fn bench_same_thread(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
+    let run = RunId::new(&format!("bench-st-{}-{floats}", std::process::id())).unwrap();
+    let node = RunNode::join(&run, "bench").unwrap();
+    let trajectories_in = node.trajectory_subscriber().unwrap();
+    let weights_in = node.weight_subscriber(Model::Policy).unwrap();
+    let trajectories = node.trajectory_publisher(floats).unwrap();
+    let weights_out = node.weight_publisher(Model::Policy, floats).unwrap();
+    let waiter = Waiter::new().unwrap();
+    let t = trajectory(floats);
+    let w = vec![1.0f32; floats];
+    let mut group = c.benchmark_group("transport_same_thread");
+    let bytes = if weights { floats * 4 } else { bytes_of(&t) };
+    group.throughput(Throughput::Bytes(bytes as u64));
+    group.bench_function(BenchmarkId::new("iceoryx2", name), |b| {
+        let mut version = 0;
+        b.iter(|| {
+            if weights {
+                version += 1;
+                weights_out.publish_weights(version, &w).unwrap();
+                // The notification is already there: this takes it without sleeping.
+                waiter
+                    .wait(&[&weights_in as &dyn WakeSource], Duration::from_secs(1))
+                    .unwrap();
+                let view = weights_in.receive_latest().unwrap().unwrap();
+                std::hint::black_box(view.weights()[floats - 1]);
+            } else {
+                trajectories.publish(&t).unwrap();
+                waiter
+                    .wait(
+                        &[&trajectories_in as &dyn WakeSource],
+                        Duration::from_secs(1),
+                    )
+                    .unwrap();
+                let view = trajectories_in.receive().unwrap().unwrap();
+                std::hint::black_box(view.states()[view.states().len() - 1]);
+            }
+        })
+    });
+    group.finish();
+}
+
+const PAYLOADS: [(&str, usize, bool); 4] = [
+    // 3 steps, 92 bytes: the fixed cost of a hand-off, to hold against iceoryx2's own benchmark.
+    ("trajectory_3_steps", 16, false),
+    ("trajectory_64KiB", 16 * 1024, false),
+    ("trajectory_600KiB", 150 * 1024, false),
+    ("weights_3MB", 750 * 1024, true),
+];
+
 fn transport(c: &mut Criterion) {
-    // 64 KiB (a state trajectory), 600 KiB (the image case), 3 MB (a weight snapshot).
-    for (name, floats) in [
-        ("trajectory_64KiB", 16 * 1024),
-        ("trajectory_600KiB", 150 * 1024),
-    ] {
-        bench_iceoryx2(c, name, floats, false);
-        bench_socket(c, name, floats);
+    for (name, floats, weights) in PAYLOADS {
+        bench_iceoryx2(c, name, floats, weights);
+        bench_socket(c, name, floats, !weights);
+        bench_same_thread(c, name, floats, weights);
     }
-    bench_iceoryx2(c, "weights_3MB", 750 * 1024, true);
-    bench_socket(c, "weights_3MB", 750 * 1024);
+}
+
+/// The ratios of this run: serialized baseline / iceoryx2, per group and payload.
+fn ratios() {
+    for group in [
+        "transport_one_way",
+        "transport_round_trip",
+        "transport_stream",
+    ] {
+        for (name, _, _) in PAYLOADS {
+            let ours = common::estimate(group, &format!("iceoryx2/{name}"));
+            let base = common::estimate(group, &format!("serde_bincode_unix_socket/{name}"));
+            if let (Some(ours), Some(base)) = (ours, base) {
+                common::print_ratio(
+                    &format!("{group}/{name}"),
+                    ours,
+                    "serde+bincode over a Unix socket",
+                    base,
+                );
+            }
+        }
+    }
 }
 
 criterion_group!(benches, transport);
-criterion_main!(benches);
+
+fn main() {
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+    if common::measuring() {
+        ratios();
+    }
+}
