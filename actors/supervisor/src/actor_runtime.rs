@@ -93,6 +93,12 @@ impl ActorRuntime {
 
     pub fn beat_now(&mut self) -> Result<()> {
         self.status.heartbeat_unix = now_unix();
+        // Peak and current resident memory, so `huge status` and the e2e bench can report
+        // them without reading /proc of another process (which may have exited by then).
+        if let Some((hwm, rss)) = crate::status::own_memory() {
+            self.status.values.insert("vm_hwm_bytes".into(), hwm as f64);
+            self.status.values.insert("vm_rss_bytes".into(), rss as f64);
+        }
         write_json_atomic(&self.status_path, &self.status)?;
         self.last_beat = Some(Instant::now());
         // The stop file says who stops: "producers" (rollout workers, labellers) first, then "all".

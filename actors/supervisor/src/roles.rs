@@ -129,6 +129,12 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
                 if t.kind == EpisodeKind::Explore {
                     updates_due += p.updates_per_step * t.len() as f64;
                 }
+                // Policy lag: how many updates behind the learner the policy that acted was.
+                // Sum and count, so that a reader can take the mean over any window.
+                let lag = updates.saturating_sub(t.policy_version);
+                rt.add("policy_lag_sum", lag);
+                rt.add("policy_lag_trajectories", 1);
+                rt.set("policy_lag", lag as f64);
             }
             learner.on_trajectory(&t);
             rt.add("trajectories", 1);

@@ -106,9 +106,48 @@ pub fn read_actor_statuses(run_dir: &Path) -> BTreeMap<String, ActorStatus> {
     out
 }
 
+/// Peak (VmHWM) and current (VmRSS) resident memory of process `pid`, in bytes, from
+/// `/proc/PID/status`; `None` where there is no such file (another OS, a process that is gone).
+pub fn process_memory(pid: u32) -> Option<(u64, u64)> {
+    parse_memory(&std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?)
+}
+
+/// [`process_memory`] of this process.
+pub fn own_memory() -> Option<(u64, u64)> {
+    parse_memory(&std::fs::read_to_string("/proc/self/status").ok()?)
+}
+
+fn parse_memory(status: &str) -> Option<(u64, u64)> {
+    let kib = |key: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .map(|k| k * 1024)
+    };
+    Some((kib("VmHWM:")?, kib("VmRSS:")?))
+}
+
 /// Rate of a counter between two snapshots of the same actor, per second.
 pub fn rate(before: &ActorStatus, after: &ActorStatus, counter: &str) -> Option<f64> {
     let dt = after.heartbeat_unix - before.heartbeat_unix;
     let (a, b) = (before.counters.get(counter)?, after.counters.get(counter)?);
     (dt > 0.0 && b >= a).then(|| (b - a) as f64 / dt)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn memory_is_read_from_proc_status_in_bytes() {
+        let text = "Name:\tx\nVmHWM:\t  2048 kB\nVmRSS:\t  1024 kB\n";
+        assert_eq!(parse_memory(text), Some((2048 * 1024, 1024 * 1024)));
+        assert_eq!(parse_memory("Name:\tx\n"), None);
+        #[cfg(target_os = "linux")]
+        {
+            let (hwm, rss) = own_memory().expect("/proc/self/status");
+            assert!(hwm >= rss && rss > 0);
+        }
+    }
 }

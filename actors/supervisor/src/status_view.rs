@@ -37,7 +37,7 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
     }
     let _ = writeln!(
         out,
-        "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8}",
+        "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8} {:>9}",
         "actor",
         "pid",
         "state",
@@ -46,7 +46,8 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
         "labels/s",
         "policy",
         "restarts",
-        "dropped"
+        "dropped",
+        "peak MiB"
     );
     let policy_now = after
         .values()
@@ -84,9 +85,15 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
             .filter(|(k, _)| k.starts_with("dropped"))
             .map(|(_, v)| *v)
             .sum();
+        // Peak resident memory (VmHWM), as the actor last reported it.
+        let peak = now
+            .values
+            .get("vm_hwm_bytes")
+            .map(|b| format!("{:.0}", b / (1024.0 * 1024.0)))
+            .unwrap_or_else(|| "-".into());
         let _ = writeln!(
             out,
-            "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8}",
+            "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8} {:>9}",
             name,
             now.pid,
             state,
@@ -95,7 +102,8 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
             fmt_rate("labels"),
             lag,
             restarts,
-            dropped
+            dropped,
+            peak
         );
     }
     let queues: Vec<String> = after.values().flat_map(queue_depths).collect();

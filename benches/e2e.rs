@@ -1,0 +1,360 @@
+//! End-to-end throughput and memory of the multi-process pipeline: `./huge bench --e2e`.
+//!
+//! Launches short real runs of the `huge` binary (one process per actor, iceoryx2 between
+//! them), lets them warm up, then reads the actors' status files (`runs/NAME/status/*.json`,
+//! what `huge status` reads) twice, `HUGE_E2E_SECONDS` apart (default 20), and reports:
+//! env steps/s (all rollout workers), policy updates/s (learner), labels/s (selector), the
+//! policy lag (the learner's updates since the version of the policy that produced each
+//! trajectory it received, mean over the window and largest last value seen), each process's peak resident memory (VmHWM, which each
+//! actor writes into its status file at every heartbeat) and the size of the run's
+//! shared-memory files in /dev/shm (largest seen).
+//!
+//! `./huge bench --e2e -- --solve [--set KEY=VALUE ...]` measures instead the wall-clock time
+//! to success on Four Rooms (`configs/four_rooms.toml`, stop at the first evaluation with
+//! success >= 0.9), multi-process against lockstep, one after the other (each with the
+//! machine to itself, as far as this bench is concerned). The `--set`s go to both runs.
+//!
+//! It is not part of the test run: under `cargo test --benches` (no `--bench` argument) and
+//! under a plain `./huge bench` (no `HUGE_E2E=1`) it only says how to run it.
+
+mod common;
+
+use huge_supervisor::status::{process_memory, read_actor_statuses, ActorStatus};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const HUGE: &str = env!("CARGO_BIN_EXE_huge");
+
+fn config(name: &str) -> String {
+    format!("{}/configs/{name}.toml", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The small settings of tests/pipeline.rs (networks MLP(64, 64), shorter selector rounds),
+/// without its easy goal: the rates are those of the real task.
+const SMALL: &[&str] = &[
+    "learner.hidden=[64, 64]",
+    "selector.hidden=[64, 64]",
+    "selector.steps_per_round=50",
+];
+
+/// Every rate run: no stop at success, a budget it never reaches, a quick heartbeat.
+const RATE_RUN: &[&str] = &[
+    "run.stop_on_success=false",
+    "run.timesteps=1000000000",
+    "pipeline.heartbeat_s=0.5",
+];
+
+struct Setting {
+    name: &'static str,
+    config: &'static str,
+    overrides: &'static [&'static str],
+    workers: usize,
+}
+
+const SETTINGS: &[Setting] = &[
+    Setting {
+        name: "four_rooms, MLP(64,64)",
+        config: "four_rooms",
+        overrides: SMALL,
+        workers: 1,
+    },
+    Setting {
+        name: "four_rooms, MLP(64,64)",
+        config: "four_rooms",
+        overrides: SMALL,
+        workers: 2,
+    },
+    Setting {
+        name: "four_rooms, paper nets",
+        config: "four_rooms",
+        overrides: &[],
+        workers: 1,
+    },
+    Setting {
+        name: "four_rooms, paper nets",
+        config: "four_rooms",
+        overrides: &[],
+        workers: 2,
+    },
+    // The largest benchmark that has a config: pusher (rapier2d, 150-step episodes).
+    Setting {
+        name: "pusher, paper nets",
+        config: "pusher",
+        overrides: &[],
+        workers: 1,
+    },
+];
+
+fn start(config: &str, dir: &Path, overrides: &[String], lockstep: bool) -> Child {
+    let mut cmd = Command::new(HUGE);
+    cmd.arg("run")
+        .arg(config)
+        .args(["--seed", "0", "--run-dir"]);
+    cmd.arg(dir);
+    if lockstep {
+        cmd.arg("--lockstep");
+    }
+    for o in overrides {
+        cmd.args(["--set", o]);
+    }
+    cmd.stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting the huge binary")
+}
+
+/// Asks the supervisor to stop (SIGINT, as Ctrl-C) and waits; kills it after `grace`.
+fn stop(mut child: Child, grace: Duration) {
+    // SAFETY: kill(2) on the child this bench started.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let deadline = Instant::now() + grace;
+    while Instant::now() < deadline {
+        if child.try_wait().ok().flatten().is_some() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    eprintln!("e2e: the run did not stop within {grace:?}; killing it");
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Bytes of the run's files in /dev/shm: (apparent size, allocated blocks).
+fn shm_bytes(dir: &Path) -> (u64, u64) {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(id) = std::fs::read_to_string(dir.join("control/run_id")) else {
+        return (0, 0);
+    };
+    let Ok(run) = huge_ipc::RunId::new(id.trim()) else {
+        return (0, 0);
+    };
+    huge_ipc::leftover_files(&run)
+        .iter()
+        .filter(|p| p.starts_with("/dev/shm"))
+        .filter_map(|p| std::fs::metadata(p).ok())
+        .fold((0, 0), |(len, blocks), m| {
+            (len + m.len(), blocks + m.blocks() * 512)
+        })
+}
+
+fn counter(s: &ActorStatus, key: &str) -> u64 {
+    s.counters.get(key).copied().unwrap_or(0)
+}
+
+fn mib(bytes: f64) -> String {
+    format!("{:.0}", bytes / (1024.0 * 1024.0))
+}
+
+/// One rate run; prints its line of the table.
+fn rate_run(index: usize, setting: &Setting, root: &Path, warmup: Duration, measure: Duration) {
+    // One directory per run: a reused one would hold the last run's status files.
+    let dir = root.join(format!("{index}-{}-{}w", setting.config, setting.workers));
+    let mut overrides: Vec<String> = setting
+        .overrides
+        .iter()
+        .chain(RATE_RUN)
+        .map(|s| s.to_string())
+        .collect();
+    overrides.push(format!("pipeline.rollout_workers={}", setting.workers));
+    let child = start(&config(setting.config), &dir, &overrides, false);
+    let supervisor_pid = child.id();
+    // Every actor up and the first episodes in: 4 actors + the workers (synthetic labeller).
+    let actors = 3 + setting.workers;
+    let up = Instant::now();
+    loop {
+        let s = read_actor_statuses(&dir);
+        let stepping = s
+            .iter()
+            .filter(|(n, st)| n.starts_with("rollout") && counter(st, "env_steps") > 0)
+            .count();
+        if s.len() >= actors && stepping == setting.workers {
+            break;
+        }
+        if up.elapsed() > Duration::from_secs(120) {
+            eprintln!(
+                "e2e: {} never got going; see {}/logs",
+                setting.name,
+                dir.display()
+            );
+            stop(child, Duration::from_secs(30));
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    std::thread::sleep(warmup);
+    let before = read_actor_statuses(&dir);
+    let t0 = Instant::now();
+    let mut max_lag = 0.0f64;
+    let mut shm = (0, 0);
+    let mut supervisor_hwm = 0;
+    while t0.elapsed() < measure {
+        std::thread::sleep(Duration::from_millis(500));
+        let now = read_actor_statuses(&dir);
+        if let Some(lag) = now.get("learner").and_then(|s| s.values.get("policy_lag")) {
+            max_lag = max_lag.max(*lag);
+        }
+        let (len, blocks) = shm_bytes(&dir);
+        shm = (shm.0.max(len), shm.1.max(blocks));
+        if let Some((hwm, _)) = process_memory(supervisor_pid) {
+            supervisor_hwm = supervisor_hwm.max(hwm);
+        }
+    }
+    let after = read_actor_statuses(&dir);
+    let dt = |name: &str| {
+        let (a, b) = (before.get(name)?, after.get(name)?);
+        Some((a, b, b.heartbeat_unix - a.heartbeat_unix))
+    };
+    let rate_of = |name: &str, key: &str| {
+        dt(name).map_or(0.0, |(a, b, dt)| {
+            (counter(b, key) - counter(a, key)) as f64 / dt.max(1e-9)
+        })
+    };
+    let steps: f64 = (0..setting.workers)
+        .map(|i| rate_of(&format!("rollout-{i}"), "env_steps"))
+        .sum();
+    let updates = rate_of("learner", "updates");
+    let labels = rate_of("selector", "labels");
+    let mean_lag = dt("learner").map_or(f64::NAN, |(a, b, _)| {
+        let n = counter(b, "policy_lag_trajectories") - counter(a, "policy_lag_trajectories");
+        (counter(b, "policy_lag_sum") - counter(a, "policy_lag_sum")) as f64 / n.max(1) as f64
+    });
+    let mut memory: BTreeMap<String, f64> = after
+        .iter()
+        .filter_map(|(n, s)| Some((n.clone(), *s.values.get("vm_hwm_bytes")?)))
+        .collect();
+    memory.insert("supervisor".into(), supervisor_hwm as f64);
+    let total: f64 = memory.values().sum();
+    stop(child, Duration::from_secs(60));
+    println!(
+        "| {} | {} | {:.0} | {:.1} | {:.2} | {:.0} (max {:.0}) | {} | {} | {} / {} |",
+        setting.name,
+        setting.workers,
+        steps,
+        updates,
+        labels,
+        mean_lag,
+        max_lag,
+        memory
+            .iter()
+            .map(|(n, b)| format!("{n} {}", mib(*b)))
+            .collect::<Vec<_>>()
+            .join(", "),
+        mib(total),
+        mib(shm.0 as f64),
+        mib(shm.1 as f64),
+    );
+}
+
+/// Wall time to success of one Four Rooms run, from its summary.json.
+fn solve_run(root: &Path, lockstep: bool, sets: &[String], timeout: Duration) -> String {
+    let dir = root.join(if lockstep {
+        "solve-lockstep"
+    } else {
+        "solve-mp"
+    });
+    let started = Instant::now();
+    let mut child = start(&config("four_rooms"), &dir, sets, lockstep);
+    loop {
+        if let Some(status) = child.try_wait().ok().flatten() {
+            let wall = started.elapsed().as_secs_f64();
+            let summary: serde_json::Value = std::fs::read(dir.join("summary.json"))
+                .ok()
+                .and_then(|b| serde_json::from_slice(&b).ok())
+                .unwrap_or_default();
+            let to = &summary["to_success"];
+            return if to.is_object() {
+                format!(
+                    "solved: {:.0} s to success by the run's clock ({} env steps, {} episodes, \
+                     {} labels); process wall {wall:.0} s ({status})",
+                    to["wall_s"].as_f64().unwrap_or(f64::NAN),
+                    to["timesteps"],
+                    to["episodes"],
+                    to["labels"]
+                )
+            } else {
+                format!("not solved within its budget; process wall {wall:.0} s ({status})")
+            };
+        }
+        if started.elapsed() > timeout {
+            stop(child, Duration::from_secs(60));
+            return format!("not solved within the bench's {timeout:?} timeout");
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find_map(|l| l.strip_prefix("model name"))
+                .map(|l| l.trim_start_matches([' ', '\t', ':']).to_owned())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    format!("{cores} cores, {cpu}; load average {}", load.trim())
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if !common::measuring() || std::env::var("HUGE_E2E").as_deref() != Ok("1") {
+        println!("e2e: skipped (it runs the whole pipeline for minutes): ./huge bench --e2e");
+        return;
+    }
+    let seconds: f64 = std::env::var("HUGE_E2E_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20.0);
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("target/e2e")
+        .join(format!("{}", std::process::id()));
+    println!("e2e on {}", machine());
+    if args.iter().any(|a| a == "--solve") {
+        let sets: Vec<String> = args
+            .windows(2)
+            .filter(|w| w[0] == "--set")
+            .map(|w| w[1].clone())
+            .collect();
+        let timeout = Duration::from_secs(
+            std::env::var("HUGE_E2E_SOLVE_TIMEOUT_S")
+                .ok()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(1800),
+        );
+        println!("Four Rooms to success, --set {sets:?}:");
+        for lockstep in [false, true] {
+            let what = if lockstep {
+                "lockstep"
+            } else {
+                "multi-process"
+            };
+            println!("  {what}: {}", solve_run(&root, lockstep, &sets, timeout));
+        }
+        println!("e2e done on {}", machine());
+        return;
+    }
+    println!(
+        "rates over {seconds} s after 5 s of warm-up; memory = peak resident (VmHWM) per \
+         process, MiB"
+    );
+    println!(
+        "| setting | rollout workers | env steps/s | policy updates/s | labels/s | policy lag in \
+         updates, mean (max) | peak RSS per process (MiB) | sum of peaks (MiB) | /dev/shm MiB (apparent / \
+         allocated) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (index, setting) in SETTINGS.iter().enumerate() {
+        rate_run(
+            index,
+            setting,
+            &root,
+            Duration::from_secs(5),
+            Duration::from_secs_f64(seconds),
+        );
+    }
+    println!("e2e done on {}", machine());
+}
