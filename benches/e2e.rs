@@ -12,7 +12,8 @@
 //! `./huge bench --e2e -- --solve [--set KEY=VALUE ...]` measures instead the wall-clock time
 //! to success on Four Rooms (`configs/four_rooms.toml`, stop at the first evaluation with
 //! success >= 0.9), multi-process against lockstep, one after the other (each with the
-//! machine to itself, as far as this bench is concerned). The `--set`s go to both runs.
+//! machine to itself, as far as this bench is concerned). The `--set`s go to both runs;
+//! `--only multi-process` (or `--only lockstep`) runs one of them.
 //!
 //! It is not part of the test run: under `cargo test --benches` (no `--bench` argument) and
 //! under a plain `./huge bench` (no `HUGE_E2E=1`) it only says how to run it.
@@ -326,7 +327,21 @@ fn main() {
                 .unwrap_or(1800),
         );
         println!("Four Rooms to success, --set {sets:?}:");
+        // `--only multi-process` or `--only lockstep`: one of the two (the paper networks take
+        // long in lockstep).
+        let only = args
+            .windows(2)
+            .find(|w| w[0] == "--only")
+            .map(|w| w[1].clone());
         for lockstep in [false, true] {
+            let what = if lockstep {
+                "lockstep"
+            } else {
+                "multi-process"
+            };
+            if only.as_deref().is_some_and(|o| o != what) {
+                continue;
+            }
             let what = if lockstep {
                 "lockstep"
             } else {

@@ -13,9 +13,9 @@
 //!   deserialized) and sends the difference back; the bench reports those one-way times. One
 //!   message in flight at a time, so this includes the receiver's wake-up.
 //! - `transport_round_trip`: payload one way, a 16-byte label back.
-//! - `transport_stream`: back-to-back trajectories, the receiver acknowledging only the last of
-//!   each batch: the time per message when wake-ups are shared (throughput; not for the
-//!   weights, whose topic keeps only the newest snapshot).
+//! - `transport_stream`: back-to-back trajectories, the receiver acknowledging every 8th: the
+//!   time per message when wake-ups are shared (throughput; not for the weights, whose topic
+//!   keeps only the newest snapshot).
 //! - `transport_same_thread`: iceoryx2 only, publish then wait-and-receive on one thread: the
 //!   hand-off's own cost (copy in, send, notify, take the notification, receive) without a
 //!   context switch, the figure to hold against iceoryx2's busy-wait benchmark.
@@ -100,12 +100,21 @@ fn round_trip(link: &mut impl Link, iters: u64) -> Duration {
     start.elapsed()
 }
 
+/// Messages in flight in `stream`: half the trajectories topic's subscriber queue (16), so
+/// that the publisher never meets a full queue. (A first version sent whole batches at once;
+/// once in several runs it hung for 10 minutes with the queue full, the publisher in
+/// iceoryx2's retry-until-delivered path; see BENCHMARKS.md.)
+const IN_FLIGHT: u64 = 8;
+
 fn stream(link: &mut impl Link, iters: u64) -> Duration {
     let start = Instant::now();
     for i in 0..iters {
-        link.send(now_ns(), if i + 1 == iters { ACK } else { SILENT });
+        let ack = (i + 1) % IN_FLIGHT == 0 || i + 1 == iters;
+        link.send(now_ns(), if ack { ACK } else { SILENT });
+        if ack {
+            link.answer();
+        }
     }
-    link.answer();
     start.elapsed()
 }
 
