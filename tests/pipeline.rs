@@ -69,7 +69,8 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
     let (_t, dir) = tempdir();
     // A restarted learner starts with an empty replay buffer, and the run's budget is honest
     // across restarts (the workers resume their step counts): room for both.
-    let child = start_run(&dir, &["run.timesteps=40000"]);
+    // What is tested is surviving the kills, not precision: "reached" is within two steps.
+    let child = start_run(&dir, &["run.timesteps=40000", "env.success_threshold=0.11"]);
     for victim in ["rollout-0", "learner"] {
         wait_until(Duration::from_secs(60), "episodes before the kill", || {
             dir.join("status/rollout-0.json").exists()
