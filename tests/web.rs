@@ -397,3 +397,63 @@ fn a_selector_killed_mid_run_comes_back_with_every_stored_label() {
         "each stored preference is one comparison, none twice"
     );
 }
+
+#[test]
+fn recorded_labels_replay_into_a_new_run() {
+    let (_t, dir) = tempdir();
+    let old = dir.with_file_name("old-labels.sqlite");
+    let store = huge_web::Store::open(&old).unwrap();
+    for (i, answer) in [huge_protocol::Answer::Left, huge_protocol::Answer::Right]
+        .into_iter()
+        .cycle()
+        .take(30)
+        .enumerate()
+    {
+        store
+            .insert(&huge_web::LabelRecord {
+                query_id: i as u64 + 1,
+                answer,
+                annotator: Some("alice".into()),
+                response_s: Some(1.0),
+                goal: vec![0.25, -0.2],
+                left: vec![0.2, -0.2],
+                right: vec![-0.3, 0.3],
+                policy_version: 1,
+                selector_version: 1,
+                oracle: None,
+                published: true,
+                run_id: "an-earlier-run".into(),
+            })
+            .unwrap();
+    }
+    // A don't-know and an unpublished (overlap) answer are not preferences to train on.
+    let mut extra = huge_web::LabelRecord {
+        query_id: 99,
+        answer: huge_protocol::Answer::DontKnow,
+        annotator: Some("bob".into()),
+        response_s: None,
+        goal: vec![0.25, -0.2],
+        left: vec![0.2, -0.2],
+        right: vec![-0.3, 0.3],
+        policy_version: 1,
+        selector_version: 1,
+        oracle: None,
+        published: true,
+        run_id: "an-earlier-run".into(),
+    };
+    store.insert(&extra).unwrap();
+    extra.answer = huge_protocol::Answer::Left;
+    extra.published = false;
+    store.insert(&extra).unwrap();
+    drop(store);
+    let replay = format!("labels.replay_from=\"{}\"", old.display());
+    let run = start_people_run(&dir, &[&replay]);
+    wait_until(Duration::from_secs(60), "the selector to replay", || {
+        dir.join("status/selector.json").exists()
+            && counter(&dir, "selector", "replayed_labels") > 0
+    });
+    assert_eq!(counter(&dir, "selector", "replayed_labels"), 30);
+    interrupt(&run);
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
+    assert!(ok, "{out}");
+}

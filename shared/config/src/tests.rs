@@ -128,3 +128,23 @@ fn the_resolved_config_round_trips_through_toml() {
     let again = parse(&c.to_toml(), &[]).unwrap();
     assert_eq!(c, again);
 }
+
+#[test]
+fn a_replay_database_that_does_not_exist_is_refused_naming_the_key() {
+    let err = parse(
+        &paper_config(),
+        &["labels.replay_from=\"runs/nope/labels.sqlite\""],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("labels.replay_from"), "{err}");
+    assert!(err.contains("runs/nope/labels.sqlite"), "{err}");
+}
+
+#[test]
+fn rounds_by_time_must_not_be_negative() {
+    let err = parse(&paper_config(), &["labels.every_seconds=-1"])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("labels.every_seconds"), "{err}");
+}
