@@ -79,10 +79,22 @@ const SETTINGS: &[Setting] = &[
         overrides: &[],
         workers: 2,
     },
-    // The largest benchmark that has a config: pusher (rapier2d, 150-step episodes).
+    // The physics benchmarks: pusher (rapier2d, 150-step episodes), kitchen and Bandu (rapier3d).
     Setting {
         name: "pusher, paper nets",
         config: "pusher",
+        overrides: &[],
+        workers: 1,
+    },
+    Setting {
+        name: "kitchen, paper nets",
+        config: "kitchen",
+        overrides: &[],
+        workers: 1,
+    },
+    Setting {
+        name: "bandu, paper nets",
+        config: "bandu",
         overrides: &[],
         workers: 1,
     },
@@ -362,7 +374,12 @@ fn main() {
          allocated) |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
+    // HUGE_E2E_FILTER=kitchen runs only the settings whose name contains it.
+    let filter = std::env::var("HUGE_E2E_FILTER").unwrap_or_default();
     for (index, setting) in SETTINGS.iter().enumerate() {
+        if !setting.name.contains(filter.as_str()) {
+            continue;
+        }
         rate_run(
             index,
             setting,
