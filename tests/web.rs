@@ -457,3 +457,18 @@ fn recorded_labels_replay_into_a_new_run() {
     let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
     assert!(ok, "{out}");
 }
+
+#[test]
+fn the_web_labeller_leaves_when_the_jobs_supervisor_is_killed() {
+    let (_t, dir) = tempdir();
+    let mut run = start_people_run(&dir, &[]);
+    let (web, _url) = start_web_labeller(&dir, &[]);
+    wait_until(Duration::from_secs(60), "the supervisor's status", || {
+        dir.join("status/supervisor.json").exists()
+    });
+    kill9(run.id());
+    run.wait().unwrap();
+    // No stop file will ever come; the labeller notices on a heartbeat and exits by itself.
+    let (ok, out) = wait_with_timeout(web, Duration::from_secs(15));
+    assert!(ok, "{out}");
+}

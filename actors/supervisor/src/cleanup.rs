@@ -54,15 +54,14 @@ pub fn cleanup_crashed_runs() -> Result<usize> {
             let report = cleanup_stale(&run)?;
             tracing::info!(run = id, ?report, "cleanup of an earlier run");
             removed += report.removed_dead_nodes;
-            // Nodes beyond repair (killed while iceoryx2 was making them) in a run whose
-            // supervisor is gone: nobody can still use its files.
-            if report.alive_nodes == 0 && !report.failures.is_empty() && supervisor_gone(&id) {
+            // What iceoryx2's cleanup leaves of a run whose supervisor is gone and that has no
+            // live node (nodes killed while being made, service files no node owns any more):
+            // nobody can still use those files.
+            if report.alive_nodes == 0 && supervisor_gone(&id) {
                 let files = remove_run_files(&run);
-                tracing::info!(
-                    run = id,
-                    files,
-                    "removed the files of a dead run's broken nodes"
-                );
+                if files > 0 {
+                    tracing::info!(run = id, files, "removed the leftover files of a dead run");
+                }
             }
             if report.removed_dead_nodes > 0 {
                 tracing::info!(

@@ -217,6 +217,10 @@ impl Shared {
             tracing::info!("the run asked its labellers to stop");
             self.stopper.stop();
         }
+        if crate::run::supervisor_gone(run_dir) {
+            tracing::info!("the run's supervisor is gone: nothing more will be asked");
+            self.stopper.stop();
+        }
     }
 }
 

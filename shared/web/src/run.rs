@@ -114,6 +114,28 @@ pub fn read_run_stats(run_dir: &Path) -> RunStats {
     stats
 }
 
+/// True when the run's supervisor (the pid in `status/supervisor.json`) no longer exists: a
+/// crashed or killed job, whose stop file will never come. Unknown (no status yet) is not gone.
+pub(crate) fn supervisor_gone(run_dir: &Path) -> bool {
+    let Ok(bytes) = std::fs::read(run_dir.join("status").join("supervisor.json")) else {
+        return false;
+    };
+    let Some(pid) = serde_json::from_slice::<Value>(&bytes)
+        .ok()
+        .and_then(|v| v["pid"].as_u64())
+    else {
+        return false;
+    };
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // A zombie (state Z) is gone too: its parent has not reaped it yet.
+        Ok(stat) => stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+        Err(_) => true,
+    }
+}
+
 /// Writes `status/<name>.json` in the shape every actor's heartbeat has (see
 /// huge-supervisor's `ActorStatus`), through a temporary file and a rename.
 pub(crate) fn write_status(
