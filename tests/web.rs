@@ -45,6 +45,18 @@ fn start_web_labeller(dir: &Path, extra: &[&str]) -> (Child, String) {
     (child, line.trim().to_owned())
 }
 
+/// `huge annotate` as "bot": answers the web labeller at `url` by the oracle.
+fn start_scripted_annotator(dir: &Path, url: &str) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_huge"))
+        .args(["annotate", "--run"])
+        .arg(dir)
+        .args(["--url", url, "--name", "bot"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 fn interrupt(child: &Child) {
     // SAFETY: kill(2) on a pid this test started.
     unsafe {
@@ -95,18 +107,10 @@ fn every_answer_a_scripted_annotator_gives_through_http_reaches_the_selector_onc
     let (_t, dir) = tempdir();
     let run = start_people_run(&dir, &[]);
     let (web, url) = start_web_labeller(&dir, &[]);
-    let annotator = Command::new(env!("CARGO_BIN_EXE_huge"))
-        .args(["annotate", "--run"])
-        .arg(&dir)
-        .args(["--url", &url, "--name", "bot"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut annotator = start_scripted_annotator(&dir, &url);
     wait_until(Duration::from_secs(120), "60 labels", || {
         dir.join("status/selector.json").exists() && counter(&dir, "selector", "labels") >= 60
     });
-    let mut annotator = annotator;
     let _ = annotator.kill();
     let _ = annotator.wait();
     stop_run(run, web);
@@ -346,14 +350,7 @@ fn a_selector_killed_mid_run_comes_back_with_every_stored_label() {
     let (_t, dir) = tempdir();
     let run = start_people_run(&dir, &[]);
     let (web, url) = start_web_labeller(&dir, &[]);
-    let mut annotator = Command::new(env!("CARGO_BIN_EXE_huge"))
-        .args(["annotate", "--run"])
-        .arg(&dir)
-        .args(["--url", &url, "--name", "bot"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut annotator = start_scripted_annotator(&dir, &url);
     wait_until(Duration::from_secs(120), "40 labels", || {
         dir.join("status/selector.json").exists() && counter(&dir, "selector", "labels") >= 40
     });
