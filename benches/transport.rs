@@ -18,7 +18,9 @@
 //!   keeps only the newest snapshot).
 //! - `transport_same_thread`: iceoryx2 only, publish then wait-and-receive on one thread: the
 //!   hand-off's own cost (copy in, send, notify, take the notification, receive) without a
-//!   context switch, the figure to hold against iceoryx2's busy-wait benchmark.
+//!   context switch, the figure to hold against iceoryx2's busy-wait benchmark; beside it
+//!   `iceoryx2_raw`, that benchmark's shape (a bare `[u8]` service: loan, write, send, receive)
+//!   on the same bytes, in the same run.
 
 mod common;
 
@@ -373,7 +375,54 @@ fn bench_same_thread(c: &mut Criterion, name: &str, floats: usize, weights: bool
             }
         })
     });
+    // The baseline: iceoryx2's own publish-subscribe on the same bytes, as its benchmark does
+    // it (loan, write, send, receive, one thread, no event layer), measured in the same run.
+    // What the project's ports add on top: the header and its checks, back-pressure counters,
+    // the notification and the wait that consumes it.
+    let raw = RawIceoryx2::new(&format!("bench-raw-{}-{floats}", std::process::id()), bytes);
+    let payload = vec![7u8; bytes];
+    group.bench_function(BenchmarkId::new("iceoryx2_raw", name), |b| {
+        b.iter(|| std::hint::black_box(raw.hand_off(&payload)))
+    });
     group.finish();
+}
+
+/// A bare iceoryx2 publish-subscribe service of bytes: publisher and subscriber on one node.
+struct RawIceoryx2 {
+    publisher: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, [u8], ()>,
+    subscriber: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, [u8], ()>,
+    _node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+}
+
+impl RawIceoryx2 {
+    fn new(name: &str, bytes: usize) -> Self {
+        use iceoryx2::prelude::*;
+        let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+        let service = node
+            .service_builder(&ServiceName::new(name).unwrap())
+            .publish_subscribe::<[u8]>()
+            .open_or_create()
+            .unwrap();
+        let publisher = service
+            .publisher_builder()
+            .initial_max_slice_len(bytes)
+            .create()
+            .unwrap();
+        let subscriber = service.subscriber_builder().create().unwrap();
+        RawIceoryx2 {
+            publisher,
+            subscriber,
+            _node: node,
+        }
+    }
+
+    fn hand_off(&self, payload: &[u8]) -> u8 {
+        let sample = self.publisher.loan_slice_uninit(payload.len()).unwrap();
+        let sample = sample.write_from_slice(payload);
+        sample.send().unwrap();
+        let received = self.subscriber.receive().unwrap().unwrap();
+        received.payload()[payload.len() - 1]
+    }
 }
 
 const PAYLOADS: [(&str, usize, bool); 4] = [
@@ -414,6 +463,23 @@ fn ratios() {
     }
 }
 
+/// The project's same-thread hand-off against bare iceoryx2 on the same bytes (the target:
+/// within 2x).
+fn overhead_ratios() {
+    for (name, _, _) in PAYLOADS {
+        let ours = common::estimate("transport_same_thread", &format!("iceoryx2/{name}"));
+        let raw = common::estimate("transport_same_thread", &format!("iceoryx2_raw/{name}"));
+        if let (Some(ours), Some(raw)) = (ours, raw) {
+            println!(
+                "transport_same_thread/{name}: the project's ports {:.2} us, bare iceoryx2 {:.2} us: {:.2}x the bare cost",
+                ours.median_ns / 1e3,
+                raw.median_ns / 1e3,
+                ours.median_ns / raw.median_ns
+            );
+        }
+    }
+}
+
 criterion_group!(benches, transport);
 
 fn main() {
@@ -421,5 +487,6 @@ fn main() {
     Criterion::default().configure_from_args().final_summary();
     if common::measuring() {
         ratios();
+        overhead_ratios();
     }
 }

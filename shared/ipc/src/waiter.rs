@@ -93,8 +93,24 @@ impl Waiter {
             std::thread::sleep(timeout);
             return Ok(Wake::default());
         }
-        // Attaching per call costs two epoll_ctl calls per source (about a microsecond), and
-        // keeps this type free of borrows; a wake-up costs about 40 us anyway.
+        if let [source] = sources {
+            // One source (every actor's main loop): wait on its listener itself. A WaitSet
+            // would attach and detach it around every wait (two epoll_ctl calls and a read of
+            // /proc/sys/fs/epoll/max_user_watches each time: most of a same-thread hand-off's
+            // cost in the transport bench's profile), and the listener consumes what it
+            // collected in the same call.
+            let listener = source.listener();
+            let notifications = if timeout == Duration::MAX {
+                listener.blocking_wait(|_| {})
+            } else {
+                listener.timed_wait(|_| {}, timeout)
+            }
+            .map_err(|e| IpcError::transport("waiter", "waiting", e))?;
+            return Ok(Wake {
+                ready: u64::from(notifications > 0),
+            });
+        }
+        // Several sources: attaching per call keeps this type free of borrows.
         let guards = sources
             .iter()
             .map(|s| self.waitset.attach_notification(s.listener()))
