@@ -12,7 +12,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// A multi-process run whose labels come from people (nobody answers until someone attaches).
-fn start_people_run(dir: &Path, extra: &[&str]) -> Child {
+fn start_people_run(dir: &Path, extra: &[&str]) -> KillOnDrop {
     let mut sets = vec![
         "pipeline.labels=\"people\"",
         "run.timesteps=1000000",
@@ -24,7 +24,7 @@ fn start_people_run(dir: &Path, extra: &[&str]) -> Child {
 }
 
 /// `huge label --web` on a free port; returns the child and the URL it printed.
-fn start_web_labeller(dir: &Path, extra: &[&str]) -> (Child, String) {
+fn start_web_labeller(dir: &Path, extra: &[&str]) -> (KillOnDrop, String) {
     wait_until(Duration::from_secs(60), "the run's id", || {
         dir.join("control/run_id").exists()
     });
@@ -42,19 +42,21 @@ fn start_web_labeller(dir: &Path, extra: &[&str]) -> (Child, String) {
         .read_line(&mut line)
         .unwrap();
     assert!(line.starts_with("http://127.0.0.1:"), "printed {line:?}");
-    (child, line.trim().to_owned())
+    (KillOnDrop::new(child), line.trim().to_owned())
 }
 
 /// `huge annotate` as "bot": answers the web labeller at `url` by the oracle.
-fn start_scripted_annotator(dir: &Path, url: &str) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_huge"))
-        .args(["annotate", "--run"])
-        .arg(dir)
-        .args(["--url", url, "--name", "bot"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()
+fn start_scripted_annotator(dir: &Path, url: &str) -> KillOnDrop {
+    KillOnDrop::new(
+        Command::new(env!("CARGO_BIN_EXE_huge"))
+            .args(["annotate", "--run"])
+            .arg(dir)
+            .args(["--url", url, "--name", "bot"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
 }
 
 fn interrupt(child: &Child) {
@@ -74,7 +76,7 @@ fn label_rows(dir: &Path) -> Vec<huge_web::StoredLabel> {
 
 /// The end of a labelled run: the annotators stop first, so that every answer they gave can
 /// reach the selector; then the run is stopped as a user would (Ctrl-C).
-fn stop_run(run: Child, web: Child) -> String {
+fn stop_run(run: KillOnDrop, web: KillOnDrop) -> String {
     std::thread::sleep(Duration::from_secs(1));
     interrupt(&run);
     let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));

@@ -24,7 +24,49 @@ pub const SMALL: &[&str] = &[
     "eval.every_episodes=10",
 ];
 
-pub fn start_run(dir: &Path, extra: &[&str]) -> Child {
+/// A child process that is killed (SIGKILL) and reaped when the handle drops, so that a test
+/// that fails half-way (a panic unwinds through it) leaves no process running: a killed
+/// supervisor takes its actors with it (they die with their parent), a web labeller leaves
+/// when its supervisor is gone. Derefs to the [`Child`]; `Child::from` takes it back out.
+pub struct KillOnDrop(Option<Child>);
+
+impl KillOnDrop {
+    pub fn new(child: Child) -> Self {
+        KillOnDrop(Some(child))
+    }
+}
+
+impl std::ops::Deref for KillOnDrop {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        self.0.as_ref().expect("taken only by Child::from, which consumes the handle")
+    }
+}
+
+impl std::ops::DerefMut for KillOnDrop {
+    fn deref_mut(&mut self) -> &mut Child {
+        self.0.as_mut().expect("taken only by Child::from, which consumes the handle")
+    }
+}
+
+impl From<KillOnDrop> for Child {
+    fn from(mut guard: KillOnDrop) -> Child {
+        guard.0.take().expect("present until taken here")
+    }
+}
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Some(child) = self.0.as_mut() {
+            if matches!(child.try_wait(), Ok(None)) {
+                let _ = child.kill();
+            }
+            let _ = child.wait();
+        }
+    }
+}
+
+pub fn start_run(dir: &Path, extra: &[&str]) -> KillOnDrop {
     let mut args = vec![
         "run".to_string(),
         CONFIG.into(),
@@ -37,16 +79,19 @@ pub fn start_run(dir: &Path, extra: &[&str]) -> Child {
         args.push("--set".into());
         args.push(o.to_string());
     }
-    Command::new(env!("CARGO_BIN_EXE_huge"))
-        .args(&args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+    KillOnDrop::new(
+        Command::new(env!("CARGO_BIN_EXE_huge"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    )
 }
 
 /// Waits for a child with a deadline; kills it (and fails) if it runs over.
-pub fn wait_with_timeout(mut child: Child, timeout: Duration) -> (bool, String) {
+pub fn wait_with_timeout(child: impl Into<Child>, timeout: Duration) -> (bool, String) {
+    let mut child: Child = child.into();
     let deadline = Instant::now() + timeout;
     loop {
         if let Some(status) = child.try_wait().unwrap() {
@@ -103,16 +148,7 @@ pub fn run_id(dir: &Path) -> huge_ipc::RunId {
 }
 
 pub fn alive(pid: u32) -> bool {
-    // A zombie is not alive: check the state in /proc, not just existence.
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => !stat
-            .rsplit(')')
-            .next()
-            .unwrap_or("")
-            .trim_start()
-            .starts_with('Z'),
-        Err(_) => false,
-    }
+    huge_ipc::process_alive(pid)
 }
 
 pub fn kill9(pid: u32) {

@@ -33,14 +33,15 @@ pub fn runs_with_files() -> BTreeSet<String> {
 }
 
 /// True when the process that started run `id` (`r<pid>-<unix seconds>`, see
-/// `roles::create_run_id`) no longer exists. A reused pid counts as alive: the safe side.
+/// `roles::create_run_id`) no longer exists (or is a zombie). A reused pid counts as alive:
+/// the safe side.
 fn supervisor_gone(id: &str) -> bool {
     let pid = id
         .strip_prefix('r')
         .and_then(|rest| rest.split('-').next())
         .and_then(|pid| pid.parse::<u32>().ok());
     match pid {
-        Some(pid) => !std::path::Path::new(&format!("/proc/{pid}")).exists(),
+        Some(pid) => !huge_ipc::process_alive(pid),
         None => false,
     }
 }

@@ -27,6 +27,20 @@ use crate::run::RunId;
 /// Where iceoryx2 puts shared memory on Linux.
 const SHARED_MEMORY_DIR: &str = "/dev/shm";
 
+/// True while process `pid` exists and is not a zombie (a zombie has exited; its parent has
+/// not reaped it yet). The one liveness check of the project: the supervisor's cleanup of dead
+/// runs, a web labeller watching its job's supervisor, and the tests use it.
+pub fn process_alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state follows the command name, which is in parentheses and may contain any byte.
+        Ok(stat) => !stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
 /// What [`cleanup_stale`] found.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct CleanupReport {
@@ -115,5 +129,25 @@ fn collect_prefixed(dir: &Path, prefix: &str, recurse: bool, found: &mut Vec<Pat
         } else if recurse && entry.file_type().map(|t| t.is_dir()).unwrap_or(false) {
             collect_prefixed(&path, prefix, true, found);
         }
+    }
+}
+
+#[cfg(test)]
+mod process_alive_tests {
+    use super::process_alive;
+
+    #[test]
+    fn a_running_process_is_alive_and_an_exited_one_is_not_even_before_it_is_reaped() {
+        assert!(process_alive(std::process::id()));
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let pid = child.id();
+        // Not reaped yet: a zombie, which has exited.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while process_alive(pid) {
+            assert!(std::time::Instant::now() < deadline, "pid {pid} still alive");
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        child.wait().unwrap();
+        assert!(!process_alive(pid));
     }
 }

@@ -80,7 +80,7 @@ mod waiter;
 mod weights;
 pub mod wire;
 
-pub use cleanup::{cleanup_stale, leftover_files, remove_run_files, CleanupReport};
+pub use cleanup::{cleanup_stale, leftover_files, process_alive, remove_run_files, CleanupReport};
 pub use error::IpcError;
 pub use queries::{LabelPublisher, LabelSubscriber, QueryPublisher, QuerySubscriber};
 pub use run::{Delivery, ReceiveStats, RunId, RunNode, SendStats, Topic, DEFAULT_MAX_BLOCK};

@@ -126,14 +126,7 @@ pub(crate) fn supervisor_gone(run_dir: &Path) -> bool {
     else {
         return false;
     };
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        // A zombie (state Z) is gone too: its parent has not reaped it yet.
-        Ok(stat) => stat
-            .rsplit(')')
-            .next()
-            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
-        Err(_) => true,
-    }
+    u32::try_from(pid).is_ok_and(|pid| !huge_ipc::process_alive(pid))
 }
 
 /// Writes `status/<name>.json` in the shape every actor's heartbeat has (see
