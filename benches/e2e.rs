@@ -15,7 +15,8 @@
 //! machine to itself, as far as this bench is concerned). The `--set`s go to both runs;
 //! `--only multi-process` (or `--only lockstep`) runs one of them.
 //!
-//! It is not part of the test run: under `cargo test --benches` (no `--bench` argument) and
+//! Under `cargo test --all-targets` (the test run, CI) it runs one quick row (four rooms, small
+//! networks, 1 s of warm-up and 1 s of measurement) and checks that it measured env steps;
 //! under a plain `./huge bench` (no `HUGE_E2E=1`) it only says how to run it.
 
 mod common;
@@ -161,7 +162,14 @@ fn mib(bytes: f64) -> String {
 }
 
 /// One rate run; prints its line of the table.
-fn rate_run(index: usize, setting: &Setting, root: &Path, warmup: Duration, measure: Duration) {
+/// One rate row; returns the env steps/s it measured (None: the run never got going).
+fn rate_run(
+    index: usize,
+    setting: &Setting,
+    root: &Path,
+    warmup: Duration,
+    measure: Duration,
+) -> Option<f64> {
     // One directory per run: a reused one would hold the last run's status files.
     let dir = root.join(format!("{index}-{}-{}w", setting.config, setting.workers));
     let mut overrides: Vec<String> = setting
@@ -192,7 +200,7 @@ fn rate_run(index: usize, setting: &Setting, root: &Path, warmup: Duration, meas
                 dir.display()
             );
             stop(child, Duration::from_secs(30));
-            return;
+            return None;
         }
         std::thread::sleep(Duration::from_millis(200));
     }
@@ -258,6 +266,7 @@ fn rate_run(index: usize, setting: &Setting, root: &Path, warmup: Duration, meas
         mib(shm.0 as f64),
         mib(shm.1 as f64),
     );
+    Some(steps)
 }
 
 /// Wall time to success of one Four Rooms run, from its summary.json.
@@ -314,7 +323,29 @@ fn machine() -> String {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    if !common::measuring() || std::env::var("HUGE_E2E").as_deref() != Ok("1") {
+    if !common::measuring() {
+        // Test mode (`cargo test --all-targets`, CI): one short row, so that the bench cannot
+        // rot: the smallest setting, 1 s of warm-up, 1 s of measurement.
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("target/e2e")
+            .join(format!("quick-{}", std::process::id()));
+        let steps = rate_run(
+            0,
+            &SETTINGS[0],
+            &root,
+            Duration::from_secs(1),
+            Duration::from_secs(1),
+        );
+        assert!(
+            steps.is_some_and(|s| s > 0.0),
+            "e2e quick mode: no env steps measured ({steps:?}); see {}",
+            root.display()
+        );
+        let _ = std::fs::remove_dir_all(&root);
+        println!("e2e quick mode ok; the full bench: ./huge bench --e2e");
+        return;
+    }
+    if std::env::var("HUGE_E2E").as_deref() != Ok("1") {
         println!("e2e: skipped (it runs the whole pipeline for minutes): ./huge bench --e2e");
         return;
     }
