@@ -148,3 +148,48 @@ fn rounds_by_time_must_not_be_negative() {
         .to_string();
     assert!(err.contains("labels.every_seconds"), "{err}");
 }
+
+/// Every shipped benchmark config, parsed as `huge run` would.
+fn shipped(name: &str) -> RunConfig {
+    let path = format!("{}/../../configs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap();
+    RunConfig::parse(&text, Path::new(&path), &[]).unwrap()
+}
+
+#[test]
+fn each_shipped_benchmark_config_holds_the_schedule_of_the_original() {
+    // ../shared/REFERENCE.md (the kitchen's horizon: Table F.4, as its config says):
+    // (env, horizon, frontier start, growth, every, budget).
+    let cases = [
+        ("four_rooms", 70, 20, 10, 100, 400_000),
+        ("maze", 250, 40, 5, 100, 20_000_000),
+        ("pusher", 150, 100, 5, 20, 1_000_000),
+        ("kitchen", 100, 40, 5, 10, 10_000_000),
+        ("block_stacking", 10, 4, 2, 200, 2_500_000),
+        ("bandu", 12, 4, 2, 200, 2_500_000),
+    ];
+    for (name, horizon, start, growth, every, budget) in cases {
+        let c = shipped(name);
+        assert_eq!(c.env.name(), name);
+        let r = &c.rollout;
+        assert_eq!(
+            (r.horizon, r.frontier_start, r.frontier_growth, r.frontier_every),
+            (horizon, start, growth, every),
+            "{name}"
+        );
+        assert_eq!(c.run.timesteps, budget, "{name}");
+        assert_eq!(c.learner.batch_size, 100, "{name}");
+        assert_eq!(c.selector.steps_per_round, 400, "{name}");
+    }
+    assert_eq!(shipped("pusher").learner.updates_per_episode, 270);
+    assert_eq!(shipped("pusher").rollout.stop_window, 9);
+    assert_eq!(shipped("block_stacking").rollout.final_goal_prob, 0.1);
+}
+
+#[test]
+fn the_maze_counts_the_agent_stuck_within_half_a_cell_as_the_original_does() {
+    // Regression: the maze shipped with four rooms' 0.05, a tenth of a maze cell's half-width,
+    // so an agent pinned against a wall of the maze was rarely seen as stopped.
+    assert_eq!(shipped("maze").rollout.stop_radius, 0.5);
+    assert_eq!(shipped("four_rooms").rollout.stop_radius, 0.05);
+}
