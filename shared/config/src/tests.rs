@@ -173,7 +173,12 @@ fn each_shipped_benchmark_config_holds_the_schedule_of_the_original() {
         assert_eq!(c.env.name(), name);
         let r = &c.rollout;
         assert_eq!(
-            (r.horizon, r.frontier_start, r.frontier_growth, r.frontier_every),
+            (
+                r.horizon,
+                r.frontier_start,
+                r.frontier_growth,
+                r.frontier_every
+            ),
             (horizon, start, growth, every),
             "{name}"
         );

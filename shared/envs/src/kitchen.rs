@@ -71,6 +71,7 @@ use serde::{Deserialize, Serialize};
 use crate::render::{
     canvas_to_rgb64, fill_circle, fill_polygon, fill_rect, stroke_polygon, white_canvas, WorldView,
 };
+use crate::validate::{finite, positive};
 use crate::{Action, ActionSpace, Env, EnvSpec, Rgb64};
 
 /// The paper's episode length for the kitchen (Table F.4; REFERENCE.md gives their code's 200).
@@ -223,22 +224,6 @@ impl Default for KitchenParams {
             substeps: 8,
             solver_iterations: 8,
         }
-    }
-}
-
-fn finite(name: &str, values: &[f32]) -> Result<(), String> {
-    match values.iter().find(|v| !v.is_finite()) {
-        Some(v) => Err(format!("{name}: {v} is not a finite number")),
-        None => Ok(()),
-    }
-}
-
-fn positive(name: &str, v: f32) -> Result<(), String> {
-    finite(name, &[v])?;
-    if v > 0.0 {
-        Ok(())
-    } else {
-        Err(format!("{name}: must be > 0, got {v}"))
     }
 }
 

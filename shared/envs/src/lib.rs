@@ -17,6 +17,7 @@ pub mod maze;
 pub mod pick_place;
 pub mod pusher;
 pub mod render;
+mod validate;
 
 pub use render::{Rgb64, RENDER_SIZE};
 

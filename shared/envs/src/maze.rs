@@ -31,6 +31,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{distance, Vec2};
 use crate::render::{canvas_to_rgb64, fill_circle, fill_rects, white_canvas, WorldView};
+use crate::validate::{finite, non_negative, positive};
 use crate::{grid_action_2d, Action, ActionSpace, Env, EnvSpec, Rgb64};
 
 /// Colours of the render: dark grey walls, a blue agent, a green goal.
@@ -225,31 +226,6 @@ impl MazeParams {
     /// Checks the parameters; the error names the offending field.
     pub fn validate(&self) -> Result<(), String> {
         Layout::new(self).map(|_| ())
-    }
-}
-
-fn finite(name: &str, values: &[f32]) -> Result<(), String> {
-    match values.iter().find(|v| !v.is_finite()) {
-        Some(v) => Err(format!("{name}: {v} is not a finite number")),
-        None => Ok(()),
-    }
-}
-
-fn positive(name: &str, v: f32) -> Result<(), String> {
-    finite(name, &[v])?;
-    if v > 0.0 {
-        Ok(())
-    } else {
-        Err(format!("{name}: must be > 0, got {v}"))
-    }
-}
-
-fn non_negative(name: &str, v: f32) -> Result<(), String> {
-    finite(name, &[v])?;
-    if v >= 0.0 {
-        Ok(())
-    } else {
-        Err(format!("{name}: must be >= 0, got {v}"))
     }
 }
 

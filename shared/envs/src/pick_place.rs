@@ -69,6 +69,7 @@ use crate::geometry::distance;
 use crate::render::{
     canvas_to_rgb64, fill_circle, fill_polygon, fill_rect, stroke_polygon, white_canvas, WorldView,
 };
+use crate::validate::{finite, non_negative, positive};
 use crate::{Action, ActionSpace, Env, EnvSpec, Rgb64};
 
 /// The paper's episode length for block stacking (for configs).
@@ -333,31 +334,6 @@ impl BanduParams {
     /// Checks the parameters; the error names the offending field.
     pub fn validate(&self) -> Result<(), String> {
         StackingParams::from(self.clone()).validate()
-    }
-}
-
-fn finite(name: &str, values: &[f32]) -> Result<(), String> {
-    match values.iter().find(|v| !v.is_finite()) {
-        Some(v) => Err(format!("{name}: {v} is not a finite number")),
-        None => Ok(()),
-    }
-}
-
-fn positive(name: &str, v: f32) -> Result<(), String> {
-    finite(name, &[v])?;
-    if v > 0.0 {
-        Ok(())
-    } else {
-        Err(format!("{name}: must be > 0, got {v}"))
-    }
-}
-
-fn non_negative(name: &str, v: f32) -> Result<(), String> {
-    finite(name, &[v])?;
-    if v >= 0.0 {
-        Ok(())
-    } else {
-        Err(format!("{name}: must be >= 0, got {v}"))
     }
 }
 
