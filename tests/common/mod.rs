@@ -39,13 +39,17 @@ impl KillOnDrop {
 impl std::ops::Deref for KillOnDrop {
     type Target = Child;
     fn deref(&self) -> &Child {
-        self.0.as_ref().expect("taken only by Child::from, which consumes the handle")
+        self.0
+            .as_ref()
+            .expect("taken only by Child::from, which consumes the handle")
     }
 }
 
 impl std::ops::DerefMut for KillOnDrop {
     fn deref_mut(&mut self) -> &mut Child {
-        self.0.as_mut().expect("taken only by Child::from, which consumes the handle")
+        self.0
+            .as_mut()
+            .expect("taken only by Child::from, which consumes the handle")
     }
 }
 

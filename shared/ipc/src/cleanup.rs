@@ -144,7 +144,10 @@ mod process_alive_tests {
         // Not reaped yet: a zombie, which has exited.
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
         while process_alive(pid) {
-            assert!(std::time::Instant::now() < deadline, "pid {pid} still alive");
+            assert!(
+                std::time::Instant::now() < deadline,
+                "pid {pid} still alive"
+            );
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
         child.wait().unwrap();
