@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{distance, slide_move, Aabb, Capsule, Vec2};
 use crate::render::{canvas_to_rgb64, draw_capsules, fill_circle, white_canvas, WorldView};
-use crate::{grid_action_2d, Action, ActionSpace, Env, EnvSpec, Rgb64};
+use crate::{planar_direction, Action, ActionSpace, Env, EnvSpec, Rgb64};
 
 /// Colours of the render: dark grey walls, a blue agent, a green goal.
 pub const WALL_RGB: [u8; 3] = [64, 64, 64];
@@ -339,19 +339,7 @@ impl Env for FourRooms {
     /// # Panics
     /// On a discrete index outside `0..9`, or a continuous action that is not 2D.
     fn step(&mut self, action: Action<'_>, obs: &mut [f32]) {
-        let direction = match action {
-            Action::Discrete(k) => match grid_action_2d(k) {
-                Some(d) => d,
-                None => panic!("four_rooms has 9 actions, got index {k}"),
-            },
-            Action::Continuous(a) => {
-                assert_eq!(a.len(), 2, "four_rooms takes a 2D action");
-                // NaN moves nowhere.
-                let clip = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
-                [clip(a[0]), clip(a[1])]
-            }
-        };
-        self.apply(direction);
+        self.apply(planar_direction(action, "four_rooms"));
         obs[0] = self.pos[0];
         obs[1] = self.pos[1];
     }

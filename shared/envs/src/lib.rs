@@ -41,6 +41,27 @@ pub fn grid_action_2d(index: usize) -> Option<[f32; 2]> {
     (index < 9).then(|| [LEVELS[index % 3], LEVELS[index / 3]])
 }
 
+/// The 2D move an action asks of a planar agent (four rooms, the pusher's hand): a grid index
+/// through [`grid_action_2d`], or a continuous `(x, y)` clipped to `[-1, 1]` (NaN moves
+/// nowhere).
+///
+/// # Panics
+/// On a discrete index outside `0..9`, or a continuous action that is not 2D; `env` names the
+/// environment in the message.
+pub(crate) fn planar_direction(action: Action<'_>, env: &str) -> [f32; 2] {
+    match action {
+        Action::Discrete(k) => match grid_action_2d(k) {
+            Some(d) => d,
+            None => panic!("{env} has 9 actions, got index {k}"),
+        },
+        Action::Continuous(a) => {
+            assert_eq!(a.len(), 2, "{env} takes a 2D action");
+            let clip = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
+            [clip(a[0]), clip(a[1])]
+        }
+    }
+}
+
 impl ActionSpace {
     /// Floats needed to store one action (an index is stored as one exact f32).
     pub fn stored_dim(&self) -> usize {

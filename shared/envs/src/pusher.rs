@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{distance, Vec2};
 use crate::render::{canvas_to_rgb64, fill_circle, fill_rect, white_canvas, WorldView};
 use crate::validate::{finite, non_negative, positive};
-use crate::{grid_action_2d, Action, ActionSpace, Env, EnvSpec, Rgb64};
+use crate::{planar_direction, Action, ActionSpace, Env, EnvSpec, Rgb64};
 
 /// Colours of the render: dark grey walls on a light grey table, a red puck, a blue hand, a green
 /// goal (where the puck should go).
@@ -509,19 +509,7 @@ impl Env for Pusher {
     /// # Panics
     /// On a discrete index outside `0..9`, or a continuous action that is not 2D.
     fn step(&mut self, action: Action<'_>, obs: &mut [f32]) {
-        let direction = match action {
-            Action::Discrete(k) => match grid_action_2d(k) {
-                Some(d) => d,
-                None => panic!("pusher has 9 actions, got index {k}"),
-            },
-            Action::Continuous(a) => {
-                assert_eq!(a.len(), 2, "pusher takes a 2D action");
-                // NaN moves nowhere.
-                let clip = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
-                [clip(a[0]), clip(a[1])]
-            }
-        };
-        self.apply(direction);
+        self.apply(planar_direction(action, "pusher"));
         self.write_obs(obs);
     }
 
