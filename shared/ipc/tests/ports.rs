@@ -274,3 +274,62 @@ fn a_trajectory_far_larger_than_the_publishers_hint_still_arrives_intact() {
     assert_eq!(subscriber.receive().unwrap().unwrap().to_owned(), large);
     assert_eq!(subscriber.receive().unwrap().unwrap().to_owned(), small);
 }
+
+#[test]
+fn a_publisher_streaming_into_a_slower_consumer_blocks_but_never_stalls_or_loses_an_episode() {
+    // The shape of a hang seen once in the transport bench (a publisher running into a full
+    // subscriber queue again and again): 64 KiB episodes back to back into a consumer that
+    // sleeps on its Waiter between drains and is slowed further every few messages.
+    const EPISODES: u64 = 3000;
+    let run = run_for("stream");
+    let _guard = RunGuard(run.clone());
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    let consumer_run = run.clone();
+    std::thread::spawn(move || {
+        let node = RunNode::join(&consumer_run, "learner").unwrap();
+        let trajectories = node.trajectory_subscriber().unwrap();
+        let waiter = Waiter::new().unwrap();
+        ready_tx.send(()).unwrap();
+        let mut next = 1;
+        while next <= EPISODES {
+            while let Some(t) = trajectories.receive().unwrap() {
+                assert_eq!(t.episode(), next, "episodes out of order or lost");
+                next += 1;
+                if next % 7 == 0 {
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+            }
+            waiter
+                .wait(&[&trajectories], Duration::from_millis(100))
+                .unwrap();
+        }
+        done_tx.send(next - 1).unwrap();
+    });
+    ready_rx.recv().unwrap();
+    let node = RunNode::join(&run, "rollout-0").unwrap();
+    let publisher = node.trajectory_publisher(16 * 1024).unwrap();
+    while publisher.consumers() == 0 {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let mut t = Trajectory::with_capacity(4, 1, 4, 3276);
+    t.states.extend((0..3277 * 4).map(|i| i as f32));
+    t.actions.extend((0..3276).map(|i| (i % 4) as f32));
+    let started = Instant::now();
+    for episode in 1..=EPISODES {
+        t.episode = episode;
+        publisher.publish(&t).unwrap();
+    }
+    let received = done_rx
+        .recv_timeout(Duration::from_secs(120))
+        .expect("the consumer did not get every episode within 120 s");
+    assert_eq!(received, EPISODES);
+    let stats = publisher.stats();
+    assert_eq!(stats.sent, EPISODES);
+    assert_eq!(stats.undelivered, 0);
+    eprintln!(
+        "{EPISODES} episodes of 64 KiB in {:?}; the publisher waited on a full queue {} times",
+        started.elapsed(),
+        stats.waited
+    );
+}
