@@ -25,7 +25,7 @@
 
 use std::time::Duration;
 
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::prelude::*;
 
 use crate::error::IpcError;
@@ -100,12 +100,19 @@ impl Waiter {
             // cost in the transport bench's profile), and the listener consumes what it
             // collected in the same call.
             let listener = source.listener();
-            let notifications = if timeout == Duration::MAX {
+            let waited = if timeout == Duration::MAX {
                 listener.blocking_wait(|_| {})
             } else {
                 listener.timed_wait(|_| {}, timeout)
-            }
-            .map_err(|e| IpcError::transport("waiter", "waiting", e))?;
+            };
+            let notifications = match waited {
+                Ok(n) => n,
+                // A signal (the supervisor's SIGTERM, a Ctrl-C) interrupted the wait: a wake
+                // with no news, as a WaitSet with signal handling disabled reports it, so the
+                // caller looks at its stop flag instead of failing.
+                Err(ListenerWaitError::InterruptSignal) => 0,
+                Err(e) => return Err(IpcError::transport("waiter", "waiting", e)),
+            };
             return Ok(Wake {
                 ready: u64::from(notifications > 0),
             });

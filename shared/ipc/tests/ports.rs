@@ -333,3 +333,42 @@ fn a_publisher_streaming_into_a_slower_consumer_blocks_but_never_stalls_or_loses
         stats.waited
     );
 }
+
+#[test]
+fn a_wait_interrupted_by_a_signal_is_a_wake_without_news_not_an_error() {
+    // Regression: a SIGTERM or Ctrl-C arriving while an actor waited on one source made the
+    // wait fail ("waiter: waiting failed: InterruptSignal"), so the actor died with an error
+    // instead of seeing its stop flag (a multi-process pusher run lost its rollout worker and
+    // labeller that way).
+    extern "C" fn ignore(_: libc::c_int) {}
+    // SAFETY: installs a handler that does nothing, without SA_RESTART, so that the blocked
+    // receive returns EINTR as it does under the actors' own signal handlers.
+    unsafe {
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = ignore as *const () as usize;
+        action.sa_flags = 0;
+        libc::sigemptyset(&mut action.sa_mask);
+        assert_eq!(
+            libc::sigaction(libc::SIGUSR1, &action, std::ptr::null_mut()),
+            0
+        );
+    }
+    let run = run_for("interrupt");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "learner").unwrap();
+    let trajectories = node.trajectory_subscriber().unwrap();
+    let waiter = Waiter::new().unwrap();
+    // SAFETY: the id of this thread, signalled below while it waits.
+    let me = unsafe { libc::pthread_self() };
+    let signaller = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(200));
+        // SAFETY: this test's own thread, which is blocked in the wait below.
+        unsafe { libc::pthread_kill(me, libc::SIGUSR1) };
+    });
+    let started = Instant::now();
+    let wake = waiter.wait(&[&trajectories], Duration::from_secs(3));
+    signaller.join().unwrap();
+    let wake = wake.expect("an interrupted wait must not be an error");
+    assert!(wake.timed_out());
+    eprintln!("the wait returned after {:?}", started.elapsed());
+}
