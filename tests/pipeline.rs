@@ -65,6 +65,44 @@ fn trajectories_and_labels_are_neither_lost_nor_duplicated_between_processes() {
 }
 
 #[test]
+fn a_worker_that_waits_for_the_learner_evaluates_once_per_evaluation_point() {
+    // Regression: rollout worker 0 checked "is this an evaluation episode?" at the top of its
+    // loop, and a worker waiting for the learner comes back there with the same episode count,
+    // so it evaluated again on every wake-up: repeated rows in metrics.csv (seen in pusher and
+    // web-labelled runs). Three updates per env step make the worker wait after most episodes.
+    let (_t, dir) = tempdir();
+    let (ok, out) = wait_with_timeout(
+        start_run(
+            &dir,
+            &[
+                "run.timesteps=4000",
+                "run.stop_on_success=false",
+                "pipeline.updates_per_step=3",
+            ],
+        ),
+        Duration::from_secs(120),
+    );
+    assert!(ok, "{out}");
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let episodes: Vec<u64> = metrics
+        .lines()
+        .skip(1)
+        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(episodes.len() >= 4, "too few evaluations: {metrics}");
+    assert!(
+        episodes.windows(2).all(|w| w[0] < w[1]),
+        "an evaluation point was evaluated twice:\n{metrics}"
+    );
+    let evaluations = counter(&dir, "rollout-0", "evals");
+    let points = counter(&dir, "rollout-0", "episodes") / 10 + 1;
+    assert!(
+        evaluations <= points,
+        "{evaluations} evaluations for {points} evaluation points"
+    );
+}
+
+#[test]
 fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
     let (_t, dir) = tempdir();
     // A restarted learner starts with an empty replay buffer, and the run's budget is honest

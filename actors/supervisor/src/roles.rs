@@ -230,10 +230,16 @@ pub fn run_rollout(
         have_policy |= load_latest(&mut worker)?;
         rt.beat()?;
     }
+    // The episode count of the last evaluation: a worker that waits for the learner comes back
+    // to the top of the loop with the same count, and must not evaluate again (it did, once
+    // per wake-up, before: repeated rows in metrics.csv).
+    let mut evaluated_at = None;
     while !rt.should_stop() {
         load_latest(&mut worker)?;
-        if index == 0 && worker.episodes % eval_every == 0 {
+        if index == 0 && worker.episodes % eval_every == 0 && evaluated_at != Some(worker.episodes)
+        {
             evaluate(&mut worker, config, rt)?;
+            evaluated_at = Some(worker.episodes);
         }
         let random_phase = worker.episodes < config.rollout.random_episodes as u64;
         // Bounded ratio: wait while the learner lags more than one episode behind.
