@@ -72,7 +72,7 @@ use crate::render::{
     canvas_to_rgb64, fill_circle, fill_polygon, fill_rect, stroke_polygon, white_canvas, WorldView,
 };
 use crate::validate::{finite, positive};
-use crate::{Action, ActionSpace, Env, EnvSpec, Rgb64};
+use crate::{unit_clip, Action, ActionSpace, Env, EnvSpec, Rgb64};
 
 /// The paper's episode length for the kitchen (Table F.4; REFERENCE.md gives their code's 200).
 pub const KITCHEN_HORIZON: usize = 100;
@@ -703,8 +703,7 @@ impl Env for Kitchen {
             },
             Action::Continuous(a) => {
                 assert_eq!(a.len(), 3, "kitchen takes a 3D action");
-                let clip = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
-                [clip(a[0]), clip(a[1]), clip(a[2])]
+                [unit_clip(a[0]), unit_clip(a[1]), unit_clip(a[2])]
             }
         };
         self.apply(direction);

@@ -56,9 +56,17 @@ pub(crate) fn planar_direction(action: Action<'_>, env: &str) -> [f32; 2] {
         },
         Action::Continuous(a) => {
             assert_eq!(a.len(), 2, "{env} takes a 2D action");
-            let clip = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
-            [clip(a[0]), clip(a[1])]
+            [unit_clip(a[0]), unit_clip(a[1])]
         }
+    }
+}
+
+/// One coordinate of a continuous move, clipped to `[-1, 1]`; NaN moves nowhere.
+pub(crate) fn unit_clip(v: f32) -> f32 {
+    if v.is_nan() {
+        0.0
+    } else {
+        v.clamp(-1.0, 1.0)
     }
 }
 

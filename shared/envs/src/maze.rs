@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{distance, Vec2};
 use crate::render::{canvas_to_rgb64, fill_circle, fill_rects, white_canvas, WorldView};
 use crate::validate::{finite, non_negative, positive};
-use crate::{grid_action_2d, Action, ActionSpace, Env, EnvSpec, Rgb64};
+use crate::{planar_direction, Action, ActionSpace, Env, EnvSpec, Rgb64};
 
 /// Colours of the render: dark grey walls, a blue agent, a green goal.
 pub const WALL_RGB: [u8; 3] = [64, 64, 64];
@@ -82,7 +82,7 @@ pub enum MazeActions {
     /// The original code's four pushes `+x`, `+y`, `-x`, `-y` ([`FOUR_ACTIONS`]).
     Four,
     /// The paper's text (Appendix C says "discrete with dimension 9, as in four rooms"): the
-    /// 3 x 3 grid of [`grid_action_2d`], diagonals and the no-op included.
+    /// 3 x 3 grid of [`grid_action_2d`](crate::grid_action_2d), diagonals and the no-op included.
     Nine,
 }
 
@@ -799,15 +799,8 @@ impl Env for Maze {
                 Some(&f) => f,
                 None => panic!("maze has 4 actions, got index {k}"),
             },
-            (Action::Discrete(k), MazeActions::Nine) => match grid_action_2d(k) {
-                Some(f) => f,
-                None => panic!("maze has 9 actions, got index {k}"),
-            },
-            (Action::Continuous(a), _) => {
-                assert_eq!(a.len(), 2, "maze takes a 2D action");
-                // NaN pushes nowhere.
-                let clip = |v: f32| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
-                [clip(a[0]), clip(a[1])]
+            (Action::Discrete(_), MazeActions::Nine) | (Action::Continuous(_), _) => {
+                planar_direction(action, "maze")
             }
         };
         self.apply(force);
