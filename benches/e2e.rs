@@ -161,8 +161,8 @@ fn mib(bytes: f64) -> String {
     format!("{:.0}", bytes / (1024.0 * 1024.0))
 }
 
-/// One rate run; prints its line of the table.
-/// One rate row; returns the env steps/s it measured (None: the run never got going).
+/// One rate run: prints its row of the table and returns the env steps/s it measured (None:
+/// the run never got going).
 fn rate_run(
     index: usize,
     setting: &Setting,

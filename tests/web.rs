@@ -402,35 +402,12 @@ fn recorded_labels_replay_into_a_new_run() {
     let (_t, dir) = tempdir();
     let old = dir.with_file_name("old-labels.sqlite");
     let store = huge_web::Store::open(&old).unwrap();
-    for (i, answer) in [huge_protocol::Answer::Left, huge_protocol::Answer::Right]
-        .into_iter()
-        .cycle()
-        .take(30)
-        .enumerate()
-    {
-        store
-            .insert(&huge_web::LabelRecord {
-                query_id: i as u64 + 1,
-                answer,
-                annotator: Some("alice".into()),
-                response_s: Some(1.0),
-                goal: vec![0.25, -0.2],
-                left: vec![0.2, -0.2],
-                right: vec![-0.3, 0.3],
-                policy_version: 1,
-                selector_version: 1,
-                oracle: None,
-                published: true,
-                run_id: "an-earlier-run".into(),
-            })
-            .unwrap();
-    }
-    // A don't-know and an unpublished (overlap) answer are not preferences to train on.
-    let mut extra = huge_web::LabelRecord {
-        query_id: 99,
-        answer: huge_protocol::Answer::DontKnow,
-        annotator: Some("bob".into()),
-        response_s: None,
+    // A published answer of an earlier run, as its web labeller stored it.
+    let record = |query_id: u64, answer, annotator: &str| huge_web::LabelRecord {
+        query_id,
+        answer,
+        annotator: Some(annotator.into()),
+        response_s: Some(1.0),
         goal: vec![0.25, -0.2],
         left: vec![0.2, -0.2],
         right: vec![-0.3, 0.3],
@@ -440,6 +417,19 @@ fn recorded_labels_replay_into_a_new_run() {
         published: true,
         run_id: "an-earlier-run".into(),
     };
+    for (i, answer) in [huge_protocol::Answer::Left, huge_protocol::Answer::Right]
+        .into_iter()
+        .cycle()
+        .take(30)
+        .enumerate()
+    {
+        store
+            .insert(&record(i as u64 + 1, answer, "alice"))
+            .unwrap();
+    }
+    // A don't-know and an unpublished (overlap) answer are not preferences to train on.
+    let mut extra = record(99, huge_protocol::Answer::DontKnow, "bob");
+    extra.response_s = None;
     store.insert(&extra).unwrap();
     extra.answer = huge_protocol::Answer::Left;
     extra.published = false;
