@@ -330,25 +330,39 @@ fn an_actor_that_stops_sending_heartbeats_is_restarted_as_hung() {
 
 #[test]
 fn with_rounds_by_time_queries_are_asked_at_most_once_per_interval() {
+    // Regression (CI, 2026-12-15): a fixed budget of 8000 steps ended before the first round
+    // on a fast machine ("no round at all"). The test now waits for rounds, whatever the
+    // machine's speed, and then stops the run.
     let (_t, dir) = tempdir();
     let started = std::time::Instant::now();
-    let (ok, out) = wait_with_timeout(
-        start_run(
-            &dir,
-            &[
-                "run.timesteps=8000",
-                "run.stop_on_success=false",
-                "labels.every_episodes=1",
-                "labels.every_seconds=3",
-            ],
-        ),
-        Duration::from_secs(120),
+    let child = start_run(
+        &dir,
+        &[
+            "run.timesteps=100000000",
+            "run.stop_on_success=false",
+            "labels.every_episodes=1",
+            "labels.every_seconds=3",
+        ],
     );
+    let rounds_so_far = || {
+        read_actor_statuses(&dir)
+            .get("selector")
+            .and_then(|s| s.counters.get("rounds").copied())
+            .unwrap_or(0)
+    };
+    wait_until(Duration::from_secs(120), "two rounds of queries", || {
+        rounds_so_far() >= 2
+    });
+    // SAFETY: kill(2) on the supervisor this test started.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
     assert!(ok, "{out}");
     let elapsed = started.elapsed().as_secs_f64();
     let rounds = counter(&dir, "selector", "rounds");
     let queries = counter(&dir, "selector", "queries");
-    assert!(rounds >= 1, "no round at all");
+    assert!(rounds >= 2, "{rounds} rounds after two were seen");
     assert!(
         (rounds as f64) <= elapsed / 3.0 + 1.0,
         "{rounds} rounds in {elapsed:.1} s at one per 3 s"
