@@ -212,8 +212,10 @@ fn a_labeller_can_attach_answer_detach_and_attach_again() {
         &dir,
         &[
             "pipeline.labels=\"people\"",
-            "pipeline.query_timeout_s=0.5",
-            "run.timesteps=8000",
+            "pipeline.query_timeout_s=2",
+            // Stopped by the test once both visits are done: a fixed budget could run out
+            // before the second visit on a fast machine.
+            "run.timesteps=100000000",
             "run.stop_on_success=false",
         ],
     );
@@ -236,23 +238,39 @@ fn a_labeller_can_attach_answer_detach_and_attach_again() {
             .spawn()
             .unwrap()
     };
+    // Every answer reaches the selector: used, or counted late when its query had expired
+    // (a loaded machine can take longer than the timeout to answer; CI once did).
+    let arrived =
+        || counter(&dir, "selector", "labels") + counter(&dir, "selector", "unknown_labels");
     let (ok, out) = wait_with_timeout(attach(), Duration::from_secs(60));
     assert!(ok, "first attach: {out}");
     // The selector reports on its next heartbeat.
     wait_until(
         Duration::from_secs(20),
-        "the first visit's 20 labels",
-        || counter(&dir, "selector", "labels") >= 20,
+        "the first visit's 20 answers",
+        || arrived() >= 20,
     );
-    let first = counter(&dir, "selector", "labels");
+    let first = arrived();
     let (ok, out) = wait_with_timeout(attach(), Duration::from_secs(60));
     assert!(ok, "second attach: {out}");
-    let (ok, out) = wait_with_timeout(child, Duration::from_secs(120));
+    wait_until(
+        Duration::from_secs(20),
+        "the second visit's answers",
+        || arrived() >= first + 20,
+    );
+    // With nobody attached again, let at least one query expire before stopping.
+    wait_until(Duration::from_secs(30), "an expired query", || {
+        counter(&dir, "selector", "timed_out") > 0
+    });
+    // SAFETY: kill(2) on the supervisor this test started.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
     assert!(ok, "{out}");
-    let total = counter(&dir, "selector", "labels");
     assert!(
-        total >= first + 20,
-        "labels after re-attaching: {total} (first visit {first})"
+        counter(&dir, "selector", "labels") > 0,
+        "no answer came in time to be used"
     );
     assert!(
         counter(&dir, "selector", "timed_out") > 0,

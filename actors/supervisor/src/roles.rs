@@ -447,6 +447,8 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
         rt.set_counter(keys::LABELS, labels);
         rt.set_counter("rounds", rounds);
         rt.set_counter("timed_out", selector.counts.timed_out);
+        // Answers that came after their query expired: a slow labeller shows up here.
+        rt.set_counter("unknown_labels", selector.counts.unknown_query);
         rt.set("queue_pending_queries", selector.pending_queries() as f64);
         rt.set("selector_version", rounds as f64);
         rt.set("comparisons", selector.comparisons() as f64);
