@@ -102,6 +102,13 @@ impl Waiter {
             let listener = source.listener();
             let waited = if timeout == Duration::MAX {
                 listener.blocking_wait(|_| {})
+            } else if timeout < Duration::from_micros(1) {
+                // iceoryx2's timed wait sets SO_RCVTIMEO, where a zero timeval means "no
+                // timeout": a zero (or sub-microsecond) wait would block until the next
+                // event. The learner polls with a zero timeout while it owes updates; blocked
+                // instead, it trained only when a trajectory came, and its rollout worker,
+                // waiting for those updates, sent none for 5 s at a time.
+                listener.try_wait(|_| {})
             } else {
                 listener.timed_wait(|_| {}, timeout)
             };

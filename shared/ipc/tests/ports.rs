@@ -372,3 +372,33 @@ fn a_wait_interrupted_by_a_signal_is_a_wake_without_news_not_an_error() {
     assert!(wake.timed_out());
     eprintln!("the wait returned after {:?}", started.elapsed());
 }
+
+#[test]
+fn a_wait_with_a_zero_timeout_returns_at_once_when_nothing_was_sent() {
+    // Regression: with one source, a zero timeout went to iceoryx2's timed wait, whose socket
+    // timeout of zero means "block": the learner, polling while it owed updates, slept until
+    // the next trajectory, and a multi-process pusher run spent most of its time in its rollout
+    // worker's 5 s learner-stall wait (192 of them in one run).
+    let run = run_for("zero-timeout");
+    let _guard = RunGuard(run.clone());
+    let (done, finished) = std::sync::mpsc::channel();
+    let waiting = run.clone();
+    // The waits run in a thread so that a wait that blocks fails the test instead of hanging
+    // it (the thread dies with the test process).
+    std::thread::spawn(move || {
+        let node = RunNode::join(&waiting, "learner").unwrap();
+        let trajectories = node.trajectory_subscriber().unwrap();
+        let waiter = Waiter::new().unwrap();
+        for timeout in [Duration::ZERO, Duration::from_nanos(500)] {
+            let wake = waiter.wait(&[&trajectories], timeout).unwrap();
+            assert!(wake.timed_out());
+            done.send(timeout).unwrap();
+        }
+    });
+    for expected in [Duration::ZERO, Duration::from_nanos(500)] {
+        let returned = finished
+            .recv_timeout(Duration::from_secs(5))
+            .unwrap_or_else(|_| panic!("a wait of {expected:?} with nothing sent did not return"));
+        assert_eq!(returned, expected);
+    }
+}
