@@ -286,7 +286,7 @@ fn a_publisher_streaming_into_a_slower_consumer_blocks_but_never_stalls_or_loses
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let (done_tx, done_rx) = std::sync::mpsc::channel();
     let consumer_run = run.clone();
-    std::thread::spawn(move || {
+    let consumer = std::thread::spawn(move || {
         let node = RunNode::join(&consumer_run, "learner").unwrap();
         let trajectories = node.trajectory_subscriber().unwrap();
         let waiter = Waiter::new().unwrap();
@@ -324,6 +324,8 @@ fn a_publisher_streaming_into_a_slower_consumer_blocks_but_never_stalls_or_loses
         .recv_timeout(Duration::from_secs(120))
         .expect("the consumer did not get every episode within 120 s");
     assert_eq!(received, EPISODES);
+    // Its node must be gone before the guard cleans up, or the node's files stay behind.
+    consumer.join().unwrap();
     let stats = publisher.stats();
     assert_eq!(stats.sent, EPISODES);
     assert_eq!(stats.undelivered, 0);
@@ -385,7 +387,7 @@ fn a_wait_with_a_zero_timeout_returns_at_once_when_nothing_was_sent() {
     let waiting = run.clone();
     // The waits run in a thread so that a wait that blocks fails the test instead of hanging
     // it (the thread dies with the test process).
-    std::thread::spawn(move || {
+    let waiting_thread = std::thread::spawn(move || {
         let node = RunNode::join(&waiting, "learner").unwrap();
         let trajectories = node.trajectory_subscriber().unwrap();
         let waiter = Waiter::new().unwrap();
@@ -401,4 +403,6 @@ fn a_wait_with_a_zero_timeout_returns_at_once_when_nothing_was_sent() {
             .unwrap_or_else(|_| panic!("a wait of {expected:?} with nothing sent did not return"));
         assert_eq!(returned, expected);
     }
+    // Its node must be gone before the guard cleans up, or the node's files stay behind.
+    waiting_thread.join().unwrap();
 }
