@@ -252,6 +252,9 @@ fn bench_iceoryx2(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
     link.weights = false;
     link.send(0, STOP);
     echo.join().unwrap();
+    // Both nodes gone, the run's last files (the nodes' records) can go too.
+    drop(link);
+    let _ = huge_ipc::cleanup_stale(&run);
 }
 
 /// The baseline: length-prefixed bincode over a Unix domain socket pair.
@@ -385,6 +388,8 @@ fn bench_same_thread(c: &mut Criterion, name: &str, floats: usize, weights: bool
         b.iter(|| std::hint::black_box(raw.hand_off(&payload)))
     });
     group.finish();
+    drop((trajectories_in, weights_in, trajectories, weights_out, node));
+    let _ = huge_ipc::cleanup_stale(&run);
 }
 
 /// A bare iceoryx2 publish-subscribe service of bytes: publisher and subscriber on one node.
