@@ -262,10 +262,7 @@ fn a_labeller_can_attach_answer_detach_and_attach_again() {
     wait_until(Duration::from_secs(30), "an expired query", || {
         counter(&dir, "selector", "timed_out") > 0
     });
-    // SAFETY: kill(2) on the supervisor this test started.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGINT);
-    }
+    interrupt(child.id());
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
     assert!(ok, "{out}");
     assert!(
@@ -288,10 +285,7 @@ fn ctrl_c_stops_the_run_cleanly_with_a_summary_a_checkpoint_and_no_shared_memory
     wait_until(Duration::from_secs(60), "some episodes", || {
         dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "episodes") >= 20
     });
-    // SAFETY: kill(2) on the supervisor this test started.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGINT);
-    }
+    interrupt(child.id());
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
     assert!(ok, "{out}");
     assert!(out.contains("interrupted"), "{out}");
@@ -339,9 +333,7 @@ fn an_actor_that_stops_sending_heartbeats_is_restarted_as_hung() {
         !alive(pid),
         "the hung process must be gone, not left stopped"
     );
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGINT);
-    }
+    interrupt(child.id());
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
     assert!(ok, "{out}");
 }
@@ -362,19 +354,10 @@ fn with_rounds_by_time_queries_are_asked_at_most_once_per_interval() {
             "labels.every_seconds=3",
         ],
     );
-    let rounds_so_far = || {
-        read_actor_statuses(&dir)
-            .get("selector")
-            .and_then(|s| s.counters.get("rounds").copied())
-            .unwrap_or(0)
-    };
     wait_until(Duration::from_secs(120), "two rounds of queries", || {
-        rounds_so_far() >= 2
+        dir.join("status/selector.json").exists() && counter(&dir, "selector", "rounds") >= 2
     });
-    // SAFETY: kill(2) on the supervisor this test started.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGINT);
-    }
+    interrupt(child.id());
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
     assert!(ok, "{out}");
     let elapsed = started.elapsed().as_secs_f64();

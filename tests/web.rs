@@ -59,13 +59,6 @@ fn start_scripted_annotator(dir: &Path, url: &str) -> KillOnDrop {
     )
 }
 
-fn interrupt(child: &Child) {
-    // SAFETY: kill(2) on a pid this test started.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGINT);
-    }
-}
-
 /// Every row of the run's label database.
 fn label_rows(dir: &Path) -> Vec<huge_web::StoredLabel> {
     huge_web::Store::open(&dir.join("labels.sqlite"))
@@ -78,7 +71,7 @@ fn label_rows(dir: &Path) -> Vec<huge_web::StoredLabel> {
 /// reach the selector; then the run is stopped as a user would (Ctrl-C).
 fn stop_run(run: KillOnDrop, web: KillOnDrop) -> String {
     std::thread::sleep(Duration::from_secs(1));
-    interrupt(&run);
+    interrupt(run.id());
     let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
     assert!(ok, "{out}");
     let (ok, web_out) = wait_with_timeout(web, Duration::from_secs(20));
@@ -442,7 +435,7 @@ fn recorded_labels_replay_into_a_new_run() {
             && counter(&dir, "selector", "replayed_labels") > 0
     });
     assert_eq!(counter(&dir, "selector", "replayed_labels"), 30);
-    interrupt(&run);
+    interrupt(run.id());
     let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
     assert!(ok, "{out}");
 }

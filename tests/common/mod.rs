@@ -162,6 +162,15 @@ pub fn kill9(pid: u32) {
     }
 }
 
+/// SIGINT, as Ctrl-C would send it, to a process this test started (a supervisor: it stops the
+/// run cleanly).
+pub fn interrupt(pid: u32) {
+    // SAFETY: kill(2) on a pid this test started.
+    unsafe {
+        libc::kill(pid as i32, libc::SIGINT);
+    }
+}
+
 pub fn tempdir() -> (tempfile::TempDir, PathBuf) {
     let t = tempfile::tempdir().unwrap();
     let p = t.path().join("run");
