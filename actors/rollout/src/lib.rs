@@ -65,6 +65,10 @@ pub struct RolloutWorker {
     /// The tails of recent training trajectories: where frontier goals come from.
     recent: VecDeque<Trajectory>,
     commanded_goal: Vec<f32>,
+    /// Diagnostics by the benchmark's oracle (the algorithm never sees them): how far the
+    /// commanded goal's state is from the task's goal, and the closest any training state came.
+    frontier_goal_distance: f32,
+    best_explored_distance: f32,
     /// Training episodes run so far (drives the frontier and the goal schedule).
     pub episodes: u64,
     rng: ChaCha8Rng,
@@ -115,6 +119,8 @@ impl RolloutWorker {
             selector_version: 0,
             recent: VecDeque::new(),
             commanded_goal,
+            frontier_goal_distance: f32::NAN,
+            best_explored_distance: f32::INFINITY,
             episodes: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
             candidates: Vec::new(),
@@ -132,6 +138,17 @@ impl RolloutWorker {
 
     pub fn commanded_goal(&self) -> &[f32] {
         &self.commanded_goal
+    }
+
+    /// The oracle distance to the task's goal of the state the commanded goal came from (NaN
+    /// while the task's goal itself is commanded).
+    pub fn frontier_goal_distance(&self) -> f32 {
+        self.frontier_goal_distance
+    }
+
+    /// The smallest oracle distance to the task's goal of any training state so far.
+    pub fn best_explored_distance(&self) -> f32 {
+        self.best_explored_distance
     }
 
     pub fn versions(&self) -> (u64, u64) {
@@ -207,6 +224,11 @@ impl RolloutWorker {
             self.step(&mut trajectory);
         }
         self.episodes += 1;
+        let final_goal = self.env.final_goal();
+        for t in 0..=trajectory.len() {
+            let d = self.env.oracle_distance(trajectory.state(t), final_goal);
+            self.best_explored_distance = self.best_explored_distance.min(d);
+        }
         self.remember(&trajectory);
         trajectory
     }
@@ -287,6 +309,7 @@ impl RolloutWorker {
             || self.rng.gen_bool(r.final_goal_prob);
         if command_final {
             self.commanded_goal = final_goal;
+            self.frontier_goal_distance = f32::NAN;
             return;
         }
         // Candidates: uniform over the recent trajectories, then over the last states of each.
@@ -314,6 +337,7 @@ impl RolloutWorker {
             }
         };
         let state = &self.candidates[chosen * obs_dim..(chosen + 1) * obs_dim];
+        self.frontier_goal_distance = self.env.oracle_distance(state, &final_goal);
         self.commanded_goal = self.spec.goal_of(state).to_vec();
     }
 }

@@ -278,6 +278,15 @@ pub fn run_rollout(
         let (pv, sv) = worker.versions();
         rt.set("policy_version", pv as f64);
         rt.set("selector_version", sv as f64);
+        // Diagnostics by the oracle (NaN/infinite ones are left out of the status).
+        rt.set(
+            "frontier_goal_distance",
+            worker.frontier_goal_distance() as f64,
+        );
+        rt.set(
+            "best_explored_distance",
+            worker.best_explored_distance() as f64,
+        );
         let stats = trajectories.stats();
         rt.set_counter("sent_trajectories", stats.sent);
         rt.set_counter("waited_sends", stats.waited);
@@ -299,6 +308,14 @@ fn evaluate(worker: &mut RolloutWorker, config: &RunConfig, rt: &mut ActorRuntim
     let n = config.eval.episodes as f64;
     rt.set(keys::EVAL_SUCCESS, success / n);
     rt.set(keys::EVAL_DISTANCE, distance / n);
+    tracing::info!(
+        episodes = worker.episodes,
+        success = success / n,
+        distance = distance / n,
+        frontier_goal_distance = worker.frontier_goal_distance(),
+        best_explored_distance = worker.best_explored_distance(),
+        "eval"
+    );
     rt.add(keys::EVALS, 1);
     rt.beat_now()
 }
