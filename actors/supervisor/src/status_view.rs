@@ -110,7 +110,29 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
     if !queues.is_empty() {
         let _ = writeln!(out, "queues: {}", queues.join(", "));
     }
+    if let Some(line) = after.get("rollout-0").and_then(progress_line) {
+        let _ = writeln!(out, "{line}");
+    }
     Ok(out)
+}
+
+/// Where the search stands, by the benchmark's oracle: the last evaluation, the state the
+/// commanded frontier goal came from, and the closest any training state came to the goal.
+/// A frontier far ahead of the evaluations says exploration works and the policy lags.
+fn progress_line(rollout: &ActorStatus) -> Option<String> {
+    let v = |key: &str| rollout.values.get(key).copied();
+    let eval = v("eval_distance")?;
+    let mut line = format!(
+        "oracle distance to the goal: last eval {eval:.3} (success {:.2})",
+        v("eval_success").unwrap_or(f64::NAN)
+    );
+    if let Some(d) = v("frontier_goal_distance") {
+        let _ = write!(line, ", frontier goal {d:.3}");
+    }
+    if let Some(d) = v("best_explored_distance") {
+        let _ = write!(line, ", best explored {d:.3}");
+    }
+    Some(line)
 }
 
 fn queue_depths(s: &ActorStatus) -> Vec<String> {
@@ -119,4 +141,44 @@ fn queue_depths(s: &ActorStatus) -> Vec<String> {
         .filter(|(k, _)| k.starts_with("queue_"))
         .map(|(k, v)| format!("{} {}={v:.0}", s.name, &k[6..]))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rollout(values: &[(&str, f64)]) -> ActorStatus {
+        ActorStatus {
+            name: "rollout-0".into(),
+            role: "rollout".into(),
+            pid: 1,
+            heartbeat_unix: 0.0,
+            started_unix: 0.0,
+            counters: Default::default(),
+            values: values.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+        }
+    }
+
+    #[test]
+    fn the_progress_line_shows_the_frontier_beside_the_last_eval() {
+        let line = progress_line(&rollout(&[
+            ("eval_distance", 11.5),
+            ("eval_success", 0.0),
+            ("frontier_goal_distance", 2.25),
+            ("best_explored_distance", 1.99),
+        ]))
+        .unwrap();
+        assert_eq!(
+            line,
+            "oracle distance to the goal: last eval 11.500 (success 0.00), \
+             frontier goal 2.250, best explored 1.990"
+        );
+    }
+
+    #[test]
+    fn there_is_no_progress_line_before_the_first_eval() {
+        assert_eq!(progress_line(&rollout(&[("policy_version", 3.0)])), None);
+        let line = progress_line(&rollout(&[("eval_distance", 3.0)])).unwrap();
+        assert!(!line.contains("frontier"), "{line}");
+    }
 }
