@@ -13,6 +13,9 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
+/// Interrupts this close together are one (see the Ctrl-C handler of `huge run`).
+const SAME_INTERRUPT: std::time::Duration = std::time::Duration::from_millis(500);
+
 #[derive(Parser)]
 #[command(
     name = "huge",
@@ -108,7 +111,8 @@ enum Command {
         #[arg(long)]
         parent: u32,
     },
-    /// Print a markdown table of finished runs (their summary.json files).
+    /// Print a markdown table of finished runs (their summary.json files; a run stopped hard,
+    /// without one, is summarised from its metrics.csv and config.toml).
     Report {
         /// Run directories.
         #[arg(required = true)]
@@ -213,7 +217,7 @@ fn real_main() -> Result<()> {
         Command::Report { runs } => {
             let summaries = runs
                 .iter()
-                .map(|r| huge_report::Summary::read(&r.join(huge_report::SUMMARY_FILE)))
+                .map(|r| read_or_rebuild_summary(r))
                 .collect::<Result<Vec<_>>>()?;
             print!("{}", huge_report::results_table(&summaries));
             Ok(())
@@ -265,11 +269,18 @@ fn real_main() -> Result<()> {
             init_logging(&run_dir, if lockstep { "lockstep" } else { "supervisor" })?;
             let stop = Arc::new(AtomicBool::new(false));
             let flag = stop.clone();
-            ctrlc::set_handler(move || {
-                if flag.swap(true, Ordering::Relaxed) {
-                    std::process::exit(130); // a second Ctrl-C: stop now
+            let mut first_interrupt: Option<std::time::Instant> = None;
+            ctrlc::set_handler(move || match first_interrupt {
+                // timeout(1) signals its command and then the command's process group: one
+                // interrupt can arrive twice within microseconds. Only a second one a moment
+                // later is a person asking to abort.
+                Some(at) if at.elapsed() < SAME_INTERRUPT => {}
+                Some(_) => std::process::exit(130), // a second Ctrl-C: stop now
+                None => {
+                    first_interrupt = Some(std::time::Instant::now());
+                    flag.store(true, Ordering::Relaxed);
+                    eprintln!("\nstopping: finishing the episode, writing checkpoints and the summary (Ctrl-C again to abort)");
                 }
-                eprintln!("\nstopping: finishing the episode, writing checkpoints and the summary (Ctrl-C again to abort)");
             })
             .context("installing the Ctrl-C handler")?;
             eprintln!("run directory: {}", run_dir.path.display());
@@ -355,4 +366,40 @@ impl Progress for Bar {
     fn on_episode(&mut self, timesteps: u64, _episodes: u64) {
         self.bar.set_position(timesteps);
     }
+}
+
+/// A run's summary.json, or, for a run stopped before it could write one (killed, or aborted
+/// with a second Ctrl-C), the same summary rebuilt from its metrics.csv and config.toml, with
+/// the totals of its last evaluation.
+fn read_or_rebuild_summary(run: &std::path::Path) -> Result<huge_report::Summary> {
+    let path = run.join(huge_report::SUMMARY_FILE);
+    if path.exists() {
+        return huge_report::Summary::read(&path);
+    }
+    let config = RunConfig::load(&run.join("config.toml"), &[]).with_context(|| {
+        format!(
+            "{} has no {} and no readable config.toml: is it a run directory?",
+            run.display(),
+            huge_report::SUMMARY_FILE
+        )
+    })?;
+    let rows = huge_report::read_metrics(&run.join(huge_report::METRICS_FILE))?;
+    eprintln!(
+        "{}: no {}: summarised from its {} (totals as of its last evaluation)",
+        run.display(),
+        huge_report::SUMMARY_FILE,
+        huge_report::METRICS_FILE
+    );
+    let name = run.file_name().map_or_else(
+        || run.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    Ok(huge_report::Summary::from_rows(
+        &name,
+        config.env.name(),
+        &format!("{:?}", config.run.algorithm).to_lowercase(),
+        config.seed,
+        &rows,
+        config.run.success_threshold,
+    ))
 }

@@ -79,3 +79,49 @@ fn the_shipped_config_checks_ok() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn a_run_without_a_summary_is_reported_from_its_metrics_and_config() {
+    // What a run stopped hard leaves behind: the resolved config and the metrics rows.
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("stopped-run");
+    std::fs::create_dir(&run).unwrap();
+    let config = std::fs::read_to_string(paper_config()).unwrap();
+    std::fs::write(
+        run.join("config.toml"),
+        config.replace("seed = 0", "seed = 7"),
+    )
+    .unwrap();
+    std::fs::write(
+        run.join("metrics.csv"),
+        "timesteps,episodes,labels,eval_success,eval_distance,wall_s\n\
+         0,0,0,0,1.5,0.1\n\
+         900,20,60,1,0.02,9.4\n\
+         1800,40,120,0.8,0.05,19.0\n",
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_huge"))
+        .args(["report", run.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("no summary.json"), "{stderr}");
+    // Seed 7, solved at the second row (900 steps, 20 episodes, 60 labels), ended at 1800.
+    assert!(
+        stdout.contains("| stopped-run | huge | 7 | 900 | 20 | 60 | 9 s | 0.80 | 0.050 | 1800 |"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn a_report_of_a_folder_that_is_no_run_names_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, stderr) = huge(&["report", "no-such-run"], dir.path());
+    assert_ne!(code, 0);
+    assert!(stderr.contains("no-such-run"), "{stderr}");
+    assert!(stderr.contains("is it a run directory?"), "{stderr}");
+}
