@@ -245,7 +245,7 @@ fn real_main() -> Result<()> {
             println!(
                 "{}: ok ({} on {}, {} timesteps)",
                 config.display(),
-                format!("{:?}", c.run.algorithm).to_lowercase(),
+                c.run.algorithm.name(),
                 c.env.name(),
                 c.run.timesteps
             );
@@ -261,7 +261,7 @@ fn real_main() -> Result<()> {
             let config_path = config;
             let config = RunConfig::load(&config_path, &overrides)?;
             let seed = seed.unwrap_or(config.seed);
-            let algorithm = format!("{:?}", config.run.algorithm).to_lowercase();
+            let algorithm = config.run.algorithm.name();
             let path = run_dir.unwrap_or_else(|| {
                 PathBuf::from("runs").join(default_run_name(config.env.name(), &algorithm, seed))
             });
@@ -397,7 +397,7 @@ fn read_or_rebuild_summary(run: &std::path::Path) -> Result<huge_report::Summary
     Ok(huge_report::Summary::from_rows(
         &name,
         config.env.name(),
-        &format!("{:?}", config.run.algorithm).to_lowercase(),
+        config.run.algorithm.name(),
         config.seed,
         &rows,
         config.run.success_threshold,

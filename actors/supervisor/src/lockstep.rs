@@ -206,7 +206,7 @@ pub fn run_lockstep(
     }
     save_checkpoints(run_dir, &learner, &selector, uses_selector)?;
 
-    let algorithm = format!("{:?}", config.run.algorithm).to_lowercase();
+    let algorithm = config.run.algorithm.name();
     let summary = Summary::from_rows(
         &run_dir.name,
         spec.name,

@@ -173,7 +173,7 @@ pub fn run_pipeline(
     if let Some(message) = failure {
         bail!(message);
     }
-    let algorithm = format!("{:?}", config.run.algorithm).to_lowercase();
+    let algorithm = config.run.algorithm.name();
     let summary = Summary::from_rows(
         &run_dir.name,
         config.env.name(),

@@ -111,6 +111,17 @@ pub enum Algorithm {
     Oracle,
 }
 
+impl Algorithm {
+    /// The name as configs spell it (`run.algorithm`), and as run names and reports show it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Huge => "huge",
+            Algorithm::Gcsl => "gcsl",
+            Algorithm::Oracle => "oracle",
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunSection {
