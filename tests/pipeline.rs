@@ -275,19 +275,22 @@ fn a_labeller_can_attach_answer_detach_and_attach_again() {
     );
 }
 
+/// A run with a budget it will not reach, once its rollout worker has done 20 episodes.
+fn start_a_long_run_and_wait_for_some_episodes(dir: &std::path::Path) -> KillOnDrop {
+    let child = start_run(dir, &["run.timesteps=1000000", "run.stop_on_success=false"]);
+    wait_until(Duration::from_secs(60), "some episodes", || {
+        dir.join("status/rollout-0.json").exists() && counter(dir, "rollout-0", "episodes") >= 20
+    });
+    child
+}
+
 #[test]
 fn an_interrupt_delivered_twice_at_once_as_timeout_sends_it_still_stops_with_a_summary() {
     // timeout(1) signals its command and then its whole process group: the supervisor gets
     // the same SIGINT twice within microseconds. That is one interrupt, not "Ctrl-C again to
     // abort" (it was: runs stopped by `timeout -s INT` lost their summary and curve).
     let (_t, dir) = tempdir();
-    let child = start_run(
-        &dir,
-        &["run.timesteps=1000000", "run.stop_on_success=false"],
-    );
-    wait_until(Duration::from_secs(60), "some episodes", || {
-        dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "episodes") >= 20
-    });
+    let child = start_a_long_run_and_wait_for_some_episodes(&dir);
     interrupt(child.id());
     // Apart enough to be handled one by one (two signals sent back to back often merge into
     // one pending signal), well within the half second that makes them one interrupt.
@@ -302,13 +305,7 @@ fn an_interrupt_delivered_twice_at_once_as_timeout_sends_it_still_stops_with_a_s
 #[test]
 fn ctrl_c_stops_the_run_cleanly_with_a_summary_a_checkpoint_and_no_shared_memory_left() {
     let (_t, dir) = tempdir();
-    let child = start_run(
-        &dir,
-        &["run.timesteps=1000000", "run.stop_on_success=false"],
-    );
-    wait_until(Duration::from_secs(60), "some episodes", || {
-        dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "episodes") >= 20
-    });
+    let child = start_a_long_run_and_wait_for_some_episodes(&dir);
     interrupt(child.id());
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
     assert!(ok, "{out}");
