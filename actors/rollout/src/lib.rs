@@ -157,17 +157,21 @@ impl RolloutWorker {
 
     /// Loads newer weights; older or equal versions are ignored (snapshots may arrive late).
     pub fn on_snapshot(&mut self, snapshot: &WeightSnapshot) -> Result<()> {
-        match snapshot.model {
-            Model::Policy if snapshot.version > self.policy_version || self.policy_version == 0 => {
-                load_flat(self.policy.vs_mut(), &snapshot.weights)?;
-                self.policy_version = snapshot.version;
+        self.load_weights(snapshot.model, snapshot.version, &snapshot.weights)
+    }
+
+    /// Loads `weights` of `model` at `version` if newer than the ones it acts with; takes a
+    /// slice so that the pipeline loads straight from the shared-memory sample, uncopied.
+    pub fn load_weights(&mut self, model: Model, version: u64, weights: &[f32]) -> Result<()> {
+        match model {
+            Model::Policy if version > self.policy_version || self.policy_version == 0 => {
+                load_flat(self.policy.vs_mut(), weights)?;
+                self.policy_version = version;
             }
-            Model::Selector
-                if snapshot.version > self.selector_version || self.selector_version == 0 =>
-            {
+            Model::Selector if version > self.selector_version || self.selector_version == 0 => {
                 if let Some(selector) = &mut self.selector {
-                    load_flat(&mut selector.vs, &snapshot.weights)?;
-                    self.selector_version = snapshot.version;
+                    load_flat(&mut selector.vs, weights)?;
+                    self.selector_version = version;
                 }
             }
             _ => {}

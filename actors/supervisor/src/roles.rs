@@ -203,19 +203,11 @@ pub fn run_rollout(
     let load_latest = |worker: &mut RolloutWorker| -> Result<bool> {
         let mut got_policy = false;
         if let Some(v) = policy.receive_latest()? {
-            worker.on_snapshot(&WeightSnapshot {
-                model: Model::Policy,
-                version: v.version(),
-                weights: v.weights().to_vec(),
-            })?;
+            worker.load_weights(Model::Policy, v.version(), v.weights())?;
             got_policy = true;
         }
         if let Some(v) = selector.receive_latest()? {
-            worker.on_snapshot(&WeightSnapshot {
-                model: Model::Selector,
-                version: v.version(),
-                weights: v.weights().to_vec(),
-            })?;
+            worker.load_weights(Model::Selector, v.version(), v.weights())?;
         }
         Ok(got_policy)
     };
