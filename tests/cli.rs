@@ -2,7 +2,14 @@
 
 use std::process::Command;
 
+/// Runs the binary in `cwd`: exit code and stderr.
 fn huge(args: &[&str], cwd: &std::path::Path) -> (i32, String) {
+    let (code, _stdout, stderr) = huge_with_stdout(args, cwd);
+    (code, stderr)
+}
+
+/// Runs the binary in `cwd`: exit code, stdout and stderr.
+fn huge_with_stdout(args: &[&str], cwd: &std::path::Path) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_huge"))
         .args(args)
         .current_dir(cwd)
@@ -10,6 +17,7 @@ fn huge(args: &[&str], cwd: &std::path::Path) -> (i32, String) {
         .unwrap();
     (
         out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
@@ -69,15 +77,9 @@ fn a_missing_config_file_is_named() {
 
 #[test]
 fn the_shipped_config_checks_ok() {
-    let out = Command::new(env!("CARGO_BIN_EXE_huge"))
-        .args(["check", paper_config().to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let dir = tempfile::tempdir().unwrap();
+    let (code, stderr) = huge(&["check", paper_config().to_str().unwrap()], dir.path());
+    assert_eq!(code, 0, "{stderr}");
 }
 
 #[test]
@@ -100,15 +102,8 @@ fn a_run_without_a_summary_is_reported_from_its_metrics_and_config() {
          1800,40,120,0.8,0.05,19.0\n",
     )
     .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_huge"))
-        .args(["report", run.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let (stdout, stderr) = (
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr),
-    );
-    assert!(out.status.success(), "{stderr}");
+    let (code, stdout, stderr) = huge_with_stdout(&["report", run.to_str().unwrap()], dir.path());
+    assert_eq!(code, 0, "{stderr}");
     assert!(stderr.contains("no summary.json"), "{stderr}");
     // Seed 7, solved at the second row (900 steps, 20 episodes, 60 labels), ended at 1800.
     assert!(
