@@ -105,43 +105,92 @@ fn a_worker_that_waits_for_the_learner_evaluates_once_per_evaluation_point() {
 #[test]
 fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
     let (_t, dir) = tempdir();
-    // A restarted learner starts with an empty replay buffer, and the run's budget is honest
-    // across restarts (the workers resume their step counts): room for both.
-    // What is tested is surviving the kills, not precision: "reached" is within two steps.
-    let child = start_run(&dir, &["run.timesteps=40000", "env.success_threshold=0.11"]);
+    // The run spends its whole budget (no stop on success), so that it cannot end before the
+    // kills: with a stop on success it once did, when an evaluation between the two kills
+    // solved the task. What is tested is that the pipeline goes on: the restarted actors
+    // resume their counts, trajectories, weights and evaluations keep flowing. Not whether
+    // the task gets solved: a restarted learner starts from an empty replay buffer (the
+    // random episodes are gone with it) and on this small task that sometimes leaves GCSL
+    // stuck for the rest of a short run.
+    let mut child = start_run(&dir, &["run.timesteps=12000", "run.stop_on_success=false"]);
+    let mut learner_version_at_kill = 0;
     for victim in ["rollout-0", "learner"] {
-        wait_until(Duration::from_secs(60), "episodes before the kill", || {
-            dir.join("status/rollout-0.json").exists()
-                && counter(&dir, "rollout-0", "episodes") >= 30
-        });
+        wait_on_run(
+            &mut child,
+            &dir,
+            Duration::from_secs(60),
+            "episodes before the kill",
+            || {
+                dir.join("status/rollout-0.json").exists()
+                    && counter(&dir, "rollout-0", "episodes") >= 5
+            },
+        );
         let pid = status(&dir, victim).pid;
+        learner_version_at_kill = counter(&dir, "learner", "updates");
         kill9(pid);
-        wait_until(Duration::from_secs(30), "the restart", || {
-            read_json::<SupervisorStatus>(&dir.join("status/supervisor.json")).is_ok_and(|s| {
-                s.actors
-                    .iter()
-                    .any(|a| a.name == victim && a.restarts >= 1 && a.pid != pid && a.pid != 0)
-            })
-        });
+        wait_on_run(
+            &mut child,
+            &dir,
+            Duration::from_secs(30),
+            &format!("{victim}'s restart"),
+            || {
+                read_json::<SupervisorStatus>(&dir.join("status/supervisor.json")).is_ok_and(|s| {
+                    s.actors
+                        .iter()
+                        .any(|a| a.name == victim && a.restarts >= 1 && a.pid != pid && a.pid != 0)
+                })
+            },
+        );
         // Regression: the new incarnation's first heartbeat once overwrote the counters it
         // was to resume from (versions, episodes), before it had read them.
-        wait_until(
+        wait_on_run(
+            &mut child,
+            &dir,
             Duration::from_secs(30),
-            "the new incarnation to count itself",
+            &format!("{victim}'s new incarnation to count itself"),
             || {
                 let s = status(&dir, victim);
                 s.pid != pid && s.counters.get("incarnation") == Some(&1)
             },
         );
     }
+    let after_kills = counter(&dir, "rollout-0", "episodes");
+    let resyncs_at_kills = counter(&dir, "rollout-0", "learner_resyncs");
     let (ok, out) = wait_with_timeout(child, Duration::from_secs(180));
     assert!(ok, "{out}");
+    let (rollout, learner) = (status(&dir, "rollout-0"), status(&dir, "learner"));
+    // Regressions: a learner killed between publishing a version and writing it down restarted
+    // below the workers' version, and they ignored its weights; and a worker that forgave a
+    // restarted learner its lost steps started over at the limit and stalled again after
+    // every episode. Either way: a stall per episode. One is the cost of the lost steps.
+    let resyncs = counter(&dir, "rollout-0", "learner_resyncs") - resyncs_at_kills;
     assert!(
-        summary(&dir)["to_success"].is_object(),
-        "not solved after the kills: {}\nrollout: {:?}\nlearner: {:?}",
-        summary(&dir),
-        status(&dir, "rollout-0"),
-        status(&dir, "learner"),
+        resyncs <= 1,
+        "the worker took the learner for restarted {resyncs} times after the kills"
+    );
+    assert!(
+        rollout.values["policy_version"] > learner_version_at_kill as f64,
+        "the worker never acted with the restarted learner's weights: {rollout:?} {learner:?}"
+    );
+    let episodes = counter(&dir, "rollout-0", "episodes");
+    assert!(
+        episodes > after_kills + 100,
+        "the budget went on stalls: {episodes} episodes in all, {after_kills} at the kills"
+    );
+    assert!(
+        learner.counters["trajectories"] + 10 >= episodes - after_kills,
+        "the restarted learner missed trajectories: {learner:?}, {episodes} episodes"
+    );
+    // Every evaluation point once, across the worker's restart too.
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let points: Vec<u64> = metrics
+        .lines()
+        .skip(1)
+        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        points.windows(2).all(|w| w[0] < w[1]),
+        "an evaluation point was evaluated twice:\n{metrics}"
     );
     assert!(
         huge_ipc::leftover_files(&run_id(&dir)).is_empty(),

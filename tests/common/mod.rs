@@ -128,6 +128,43 @@ pub fn wait_until(timeout: Duration, what: &str, mut cond: impl FnMut() -> bool)
     }
 }
 
+/// [`wait_until`] for a condition on a running run: fails at once if the run ended first, and
+/// either failure shows the supervisor's status and the end of its log, so that a failure on a
+/// CI machine says what the run was doing.
+pub fn wait_on_run(
+    run: &mut Child,
+    dir: &Path,
+    timeout: Duration,
+    what: &str,
+    mut cond: impl FnMut() -> bool,
+) {
+    let deadline = Instant::now() + timeout;
+    while !cond() {
+        let ended = run.try_wait().unwrap();
+        if ended.is_some() || Instant::now() >= deadline {
+            let why = match ended {
+                Some(exit) => format!("the run ended ({exit}) before {what}"),
+                None => format!("timed out after {timeout:?} waiting for {what}"),
+            };
+            panic!("{why}\n{}", run_diagnostics(dir));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// The supervisor's status file and the last lines of its log.
+pub fn run_diagnostics(dir: &Path) -> String {
+    let read =
+        |p: &str| std::fs::read_to_string(dir.join(p)).unwrap_or_else(|e| format!("({p}: {e})"));
+    let log = read("logs/supervisor.log");
+    let lines: Vec<&str> = log.lines().collect();
+    let tail = lines[lines.len().saturating_sub(40)..].join("\n");
+    format!(
+        "status/supervisor.json: {}\nlogs/supervisor.log (last 40 lines):\n{tail}",
+        read("status/supervisor.json")
+    )
+}
+
 pub fn status(dir: &Path, actor: &str) -> ActorStatus {
     read_actor_statuses(dir)
         .remove(actor)

@@ -96,6 +96,7 @@ pub fn run_pipeline(
     let mut metrics = MetricsWriter::create(&run_dir.path)?;
     let mut rows = Vec::new();
     let (mut evals_seen, mut interrupted, mut failure) = (0u64, false, None);
+    let mut cleanup_due = false;
     let p = &config.pipeline;
     let tick = Duration::from_millis(100);
     loop {
@@ -105,7 +106,7 @@ pub fn run_pipeline(
             // A dead actor's ports count as connected until cleaned up (publishers would wait
             // on its full queue): clean up as soon as it is reaped.
             if child.poll()? && child.state != ActorState::Running {
-                huge_ipc::cleanup_stale(&run_id)?;
+                cleanup_due = true;
             }
             if child.state == ActorState::Running
                 && is_hung(child, statuses.get(&child.spec.name), p.hung_after_s)
@@ -124,6 +125,14 @@ pub fn run_pipeline(
                     child.last_exit,
                     child.spec.log.display()
                 ));
+            }
+        }
+        // A cleanup that fails mid-run (a node half made or half removed as it is listed) is
+        // retried at the next tick; the run goes on, the way it does when an actor dies.
+        if cleanup_due {
+            match huge_ipc::cleanup_stale(&run_id) {
+                Ok(_) => cleanup_due = false,
+                Err(e) => tracing::warn!("cleaning up after a dead actor failed, will retry: {e}"),
             }
         }
         write_supervisor_status(run_dir, &children)?;

@@ -90,7 +90,12 @@ impl SupervisedChild {
         if self.state == ActorState::Restarting && self.restart_at.is_some_and(|t| now >= t) {
             self.restart_at = None;
             self.restarts += 1;
-            self.spawn()?;
+            // A restart that cannot start (fork refused under load, a log file it cannot open)
+            // is one more failure for the restart policy, not the end of the supervisor.
+            if let Err(e) = self.spawn() {
+                tracing::warn!(actor = self.spec.name, "restart failed: {e}");
+                self.after_exit(false, now);
+            }
             return Ok(true);
         }
         let Some(child) = self.child.as_mut() else {

@@ -143,9 +143,13 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
             updates += chunk as u64;
             updates_due = (updates_due - chunk as f64).max(0.0);
             learner.snapshot_into(&mut snapshot);
-            weights.publish_weights(updates, &snapshot.weights)?;
+            // Persist the count before publishing it: a learner killed in between would
+            // otherwise restart below the version the workers hold, and they ignore "older"
+            // weights, stalling one episode per LEARNER_STALL until it caught up (regression).
             rt.set_counter(keys::UPDATES, updates);
             rt.set("policy_version", updates as f64);
+            rt.beat_now()?;
+            weights.publish_weights(updates, &snapshot.weights)?;
         }
         weights.offer_to_late_joiners()?;
         if last_checkpoint.elapsed() > Duration::from_secs(30) {
@@ -224,8 +228,11 @@ pub fn run_rollout(
     }
     // The episode count of the last evaluation: a worker that waits for the learner comes back
     // to the top of the loop with the same count, and must not evaluate again (it did, once
-    // per wake-up, before: repeated rows in metrics.csv).
-    let mut evaluated_at = None;
+    // per wake-up, before: repeated rows in metrics.csv). A restarted worker 0 whose earlier
+    // incarnation already evaluated the point it resumes at (episodes 0, every, 2 every, ...:
+    // episodes / every + 1 of them) does not evaluate it again either (regression).
+    let evals_before = before.counters.get(keys::EVALS).copied().unwrap_or(0);
+    let mut evaluated_at = (evals_before > worker.episodes / eval_every).then_some(worker.episodes);
     while !rt.should_stop() {
         load_latest(&mut worker)?;
         if index == 0 && worker.episodes % eval_every == 0 && evaluated_at != Some(worker.episodes)
@@ -254,8 +261,11 @@ pub fn run_rollout(
                     rt.beat()?;
                     continue;
                 }
-                steps_after_random =
-                    (version / p.updates_per_step + config.rollout.horizon as f64) / workers;
+                // Start over from the learner's version with the slack a run starts with
+                // (one episode). Regression: an episode's worth of steps was added on top, so
+                // the next episode began at the limit, fell a fraction of an update short and
+                // stalled again: one episode per LEARNER_STALL for the rest of the run.
+                steps_after_random = version / p.updates_per_step / workers;
                 rt.add("learner_resyncs", 1);
             }
             stall = None;
