@@ -107,22 +107,26 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
     let (_t, dir) = tempdir();
     // The run spends its whole budget (no stop on success), so that it cannot end before the
     // kills: with a stop on success it once did, when an evaluation between the two kills
-    // solved the task. What is tested is that the pipeline goes on: the restarted actors
-    // resume their counts, trajectories, weights and evaluations keep flowing. Not whether
-    // the task gets solved: a restarted learner starts from an empty replay buffer (the
-    // random episodes are gone with it) and on this small task that sometimes leaves GCSL
-    // stuck for the rest of a short run.
-    let mut child = start_run(&dir, &["run.timesteps=12000", "run.stop_on_success=false"]);
+    // solved the task. The learner checkpoints every half second, and is killed once it has.
+    let mut child = start_run(
+        &dir,
+        &[
+            "run.timesteps=12000",
+            "run.stop_on_success=false",
+            "pipeline.checkpoint_every_s=0.5",
+        ],
+    );
     let mut learner_version_at_kill = 0;
     for victim in ["rollout-0", "learner"] {
         wait_on_run(
             &mut child,
             &dir,
             Duration::from_secs(60),
-            "episodes before the kill",
+            "episodes and a replay checkpoint before the kill",
             || {
                 dir.join("status/rollout-0.json").exists()
                     && counter(&dir, "rollout-0", "episodes") >= 5
+                    && dir.join("checkpoints/replay.safetensors").exists()
             },
         );
         let pid = status(&dir, victim).pid;
@@ -181,7 +185,16 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
         learner.counters["trajectories"] + 10 >= episodes - after_kills,
         "the restarted learner missed trajectories: {learner:?}, {episodes} episodes"
     );
-    // Every evaluation point once, across the worker's restart too.
+    // Regression: a restarted learner began with an empty replay buffer; with the random
+    // episodes gone, GCSL stayed stuck at the start for the rest of a 12,000-step run in 3 of
+    // 6 runs (with the buffer restored: 0 of 6 alone, 1 of 7 in all).
+    assert!(
+        learner.counters.get("restored_trajectories") >= Some(&10),
+        "the restarted learner did not resume the replay buffer: {learner:?}"
+    );
+    // Every evaluation point once, across the worker's restart too. (Whether the task then
+    // gets solved is not asserted: on this small task GCSL sometimes stays stuck at the start
+    // for a whole short run, with or without kills; the short run above asserts solving.)
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     let points: Vec<u64> = metrics
         .lines()

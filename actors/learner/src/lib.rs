@@ -5,6 +5,7 @@ use huge_config::RunConfig;
 use huge_learn::gcsl::{GcslLearner, GcslSettings, ReplayBuffer};
 use huge_learn::net::NetConfig;
 use huge_learn::policy::{ActionKind, Policy};
+use huge_learn::replay_file::{load_replay, save_replay};
 use huge_learn::weights::{flatten_into, load_checkpoint, save_checkpoint};
 use huge_protocol::{EpisodeKind, Model, Trajectory, WeightSnapshot};
 use rand::SeedableRng;
@@ -19,6 +20,8 @@ pub struct Learner {
     /// Bumped after every batch of updates; 0 = the initial weights.
     version: u64,
     pub trajectories_received: u64,
+    /// Floats per stored action, for the replay file's check.
+    action_dim: usize,
 }
 
 impl Learner {
@@ -50,6 +53,7 @@ impl Learner {
             rng: ChaCha8Rng::seed_from_u64(seed),
             version: 0,
             trajectories_received: 0,
+            action_dim: actions.stored_dim(),
         })
     }
 
@@ -111,8 +115,26 @@ impl Learner {
         save_checkpoint(self.gcsl.policy.vs(), path)
     }
 
-    /// Resumes from a checkpoint (a restarted learner; its replay buffer starts empty).
+    /// Resumes from a checkpoint (a restarted learner; see [`Learner::load_replay`] for its data).
     pub fn load_checkpoint(&mut self, path: &Path) -> Result<()> {
         load_checkpoint(self.gcsl.policy.vs_mut(), path)
+    }
+
+    /// Writes the replay buffer (nothing while it is empty).
+    pub fn save_replay(&self, path: &Path) -> Result<()> {
+        save_replay(&self.buffer, path)
+    }
+
+    /// Replaces the replay buffer with the one saved at `path` (a restarted learner).
+    pub fn load_replay(&mut self, path: &Path) -> Result<()> {
+        let (obs_dim, goal_dim) = self.gcsl.policy.dims();
+        self.buffer = load_replay(
+            path,
+            self.buffer.capacity(),
+            obs_dim,
+            self.action_dim,
+            goal_dim,
+        )?;
+        Ok(())
     }
 }

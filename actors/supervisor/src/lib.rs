@@ -9,7 +9,7 @@
 //! metrics.csv      one row per evaluation, flushed as written
 //! summary.json     headline numbers, replaced atomically
 //! curve.png        eval success and final distance against timesteps
-//! checkpoints/     policy.safetensors, selector.safetensors
+//! checkpoints/     policy.safetensors, selector.safetensors, replay.safetensors (the learner's)
 //! logs/            one log file per process
 //! ```
 

@@ -89,9 +89,22 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
         role_seed(config.seed, 1, incarnation),
     )?;
     drop(guard);
+    // A restarted learner resumes from what its earlier incarnation saved: the weights and
+    // the replay buffer (without it, the random episodes would be gone for good, and GCSL
+    // can get stuck imitating its own first actions).
     let checkpoint = run_dir.join("checkpoints").join("policy.safetensors");
+    let replay = run_dir.join("checkpoints").join("replay.safetensors");
     if checkpoint.exists() {
         learner.load_checkpoint(&checkpoint)?;
+    }
+    if replay.exists() {
+        learner.load_replay(&replay)?;
+        rt.set_counter("restored_trajectories", learner.buffer().len() as u64);
+        tracing::info!(
+            trajectories = learner.buffer().len(),
+            steps = learner.buffer().steps(),
+            "replay buffer restored"
+        );
     }
     // Versions count updates across incarnations: a restarted learner must not publish
     // "older" weights that the rollout workers would ignore.
@@ -152,8 +165,9 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
             weights.publish_weights(updates, &snapshot.weights)?;
         }
         weights.offer_to_late_joiners()?;
-        if last_checkpoint.elapsed() > Duration::from_secs(30) {
+        if last_checkpoint.elapsed() > Duration::from_secs_f64(p.checkpoint_every_s) {
             learner.save_checkpoint(&checkpoint)?;
+            learner.save_replay(&replay)?;
             last_checkpoint = Instant::now();
         }
         rt.set_counter("steps_received", steps_received as u64);
@@ -166,6 +180,7 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
         rt.add("trajectories", 1);
     }
     learner.save_checkpoint(&checkpoint)?;
+    learner.save_replay(&replay)?;
     rt.beat_now()
 }
 

@@ -303,6 +303,9 @@ pub struct PipelineConfig {
     pub hung_after_s: f64,
     /// After a stop message, wait this long before SIGTERM, and as long again before SIGKILL.
     pub grace_s: f64,
+    /// The learner writes its weights and its replay buffer this often, so that a restarted
+    /// learner loses at most this much of either.
+    pub checkpoint_every_s: f64,
     pub rollout_restart: RestartPolicy,
     pub learner_restart: RestartPolicy,
     pub selector_restart: RestartPolicy,
@@ -320,6 +323,7 @@ impl Default for PipelineConfig {
             heartbeat_s: 0.5,
             hung_after_s: 10.0,
             grace_s: 2.0,
+            checkpoint_every_s: 30.0,
             rollout_restart: RestartPolicy::default(),
             learner_restart: RestartPolicy::default(),
             selector_restart: RestartPolicy::default(),
@@ -490,6 +494,36 @@ impl RunConfig {
         }
         at_least("eval.every_episodes", self.eval.every_episodes, 1)?;
         at_least("eval.episodes", self.eval.episodes, 1)?;
+        let p = &self.pipeline;
+        at_least("pipeline.rollout_workers", p.rollout_workers, 1)?;
+        at_least("pipeline.updates_per_step", p.updates_per_step, 0.0)?;
+        at_least(
+            "pipeline.snapshot_every_updates",
+            p.snapshot_every_updates,
+            1,
+        )?;
+        positive("pipeline.query_timeout_s", p.query_timeout_s)?;
+        positive("pipeline.heartbeat_s", p.heartbeat_s)?;
+        if !(p.hung_after_s > p.heartbeat_s) {
+            return Err((
+                "pipeline.hung_after_s".into(),
+                format!(
+                    "expected more than pipeline.heartbeat_s ({}), got {}: every actor would count as hung",
+                    p.heartbeat_s, p.hung_after_s
+                ),
+            ));
+        }
+        at_least("pipeline.grace_s", p.grace_s, 0.0)?;
+        positive("pipeline.checkpoint_every_s", p.checkpoint_every_s)?;
+        for (key, r) in [
+            ("pipeline.rollout_restart", &p.rollout_restart),
+            ("pipeline.learner_restart", &p.learner_restart),
+            ("pipeline.selector_restart", &p.selector_restart),
+            ("pipeline.labeller_restart", &p.labeller_restart),
+        ] {
+            positive(&format!("{key}.window_s"), r.window_s)?;
+            at_least(&format!("{key}.backoff_s"), r.backoff_s, 0.0)?;
+        }
         at_least("runtime.torch_threads", self.runtime.torch_threads, 1)?;
         at_least(
             "runtime.checkpoint_every_episodes",

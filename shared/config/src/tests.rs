@@ -62,6 +62,27 @@ fn an_out_of_range_value_is_refused_with_the_range_expected() {
 }
 
 #[test]
+fn a_bad_pipeline_setting_is_refused_naming_the_key() {
+    for (set, key) in [
+        ("pipeline.rollout_workers=0", "pipeline.rollout_workers"),
+        ("pipeline.heartbeat_s=0", "pipeline.heartbeat_s"),
+        ("pipeline.hung_after_s=0.1", "pipeline.hung_after_s"),
+        (
+            "pipeline.checkpoint_every_s=-1",
+            "pipeline.checkpoint_every_s",
+        ),
+        ("pipeline.updates_per_step=-2", "pipeline.updates_per_step"),
+        (
+            "pipeline.learner_restart={ when = \"always\", window_s = 0 }",
+            "pipeline.learner_restart.window_s",
+        ),
+    ] {
+        let err = parse(&paper_config(), &[set]).unwrap_err().to_string();
+        assert!(err.contains(key), "{set}: {err}");
+    }
+}
+
+#[test]
 fn a_bad_environment_parameter_is_reported_under_env() {
     let err = parse(&paper_config(), &["env.step_size=-0.1"])
         .unwrap_err()

@@ -111,7 +111,7 @@ impl TrajectoryHeader {
 
     /// Checks that the header is meaningful and agrees with a payload of `payload_len` floats.
     pub fn validate(&self, payload_len: usize) -> Result<EpisodeKind, String> {
-        let kind = episode_kind_from_u8(self.kind)?;
+        let kind = EpisodeKind::try_from(self.kind)?;
         let expected = self.layout().payload_len();
         if expected != Some(payload_len) {
             return Err(format!(
@@ -120,15 +120,6 @@ impl TrajectoryHeader {
             ));
         }
         Ok(kind)
-    }
-}
-
-pub fn episode_kind_from_u8(v: u8) -> Result<EpisodeKind, String> {
-    match v {
-        0 => Ok(EpisodeKind::Random),
-        1 => Ok(EpisodeKind::Explore),
-        2 => Ok(EpisodeKind::Eval),
-        other => Err(format!("unknown episode kind {other}")),
     }
 }
 

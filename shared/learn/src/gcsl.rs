@@ -55,6 +55,11 @@ impl ReplayBuffer {
         self.steps
     }
 
+    /// The most trajectories it keeps.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
     pub fn iter(&self) -> impl DoubleEndedIterator<Item = &Trajectory> + ExactSizeIterator {
         self.trajectories.iter()
     }

@@ -5,12 +5,14 @@
 //! - [`selector`]: the goal selector f(s, g), trained from pairwise comparisons (Bradley-Terry).
 //! - [`gcsl`]: the replay buffer and the hindsight-relabelled supervised policy update.
 //! - [`weights`]: flat f32 snapshots (what travels between actors) and safetensors checkpoints.
+//! - [`replay_file`]: the replay buffer on disk, for a restarted learner.
 //!
 //! Everything here runs on the CPU by default; [`device`] picks a GPU when one is linked in.
 
 pub mod gcsl;
 pub mod net;
 pub mod policy;
+pub mod replay_file;
 pub mod selector;
 pub mod weights;
 

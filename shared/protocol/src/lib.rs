@@ -23,6 +23,20 @@ pub enum EpisodeKind {
     Eval = 2,
 }
 
+impl TryFrom<u8> for EpisodeKind {
+    type Error = String;
+
+    /// The kind's byte as the shared-memory header and the replay file store it.
+    fn try_from(v: u8) -> Result<Self, String> {
+        match v {
+            0 => Ok(EpisodeKind::Random),
+            1 => Ok(EpisodeKind::Explore),
+            2 => Ok(EpisodeKind::Eval),
+            other => Err(format!("unknown episode kind {other}")),
+        }
+    }
+}
+
 /// One episode: `len + 1` states and `len` actions, row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Trajectory {
