@@ -26,6 +26,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 
+/// Weight of the past in the moving average of `go_end_distance` (about 20 episodes).
+const GO_END_DECAY: f32 = 0.95;
+
 /// The rollout part of the config, resolved.
 #[derive(Clone, Debug)]
 pub struct RolloutSettings {
@@ -69,6 +72,10 @@ pub struct RolloutWorker {
     /// commanded goal's state is from the task's goal, and the closest any training state came.
     frontier_goal_distance: f32,
     best_explored_distance: f32,
+    /// Where the go phase of frontier-commanded episodes ends, by the same oracle (a moving
+    /// average): beside `frontier_goal_distance` it says whether the policy reaches the goals
+    /// it is commanded toward; beside the evaluations, whether it generalises to the task's.
+    go_end_distance: f32,
     /// Training episodes run so far (drives the frontier and the goal schedule).
     pub episodes: u64,
     rng: ChaCha8Rng,
@@ -121,6 +128,7 @@ impl RolloutWorker {
             commanded_goal,
             frontier_goal_distance: f32::NAN,
             best_explored_distance: f32::INFINITY,
+            go_end_distance: f32::NAN,
             episodes: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
             candidates: Vec::new(),
@@ -149,6 +157,12 @@ impl RolloutWorker {
     /// The smallest oracle distance to the task's goal of any training state so far.
     pub fn best_explored_distance(&self) -> f32 {
         self.best_explored_distance
+    }
+
+    /// The oracle distance to the task's goal where the go phase of the recent episodes that
+    /// commanded a frontier goal ended (a moving average over about 20 of them; NaN before).
+    pub fn go_end_distance(&self) -> f32 {
+        self.go_end_distance
     }
 
     pub fn versions(&self) -> (u64, u64) {
@@ -213,6 +227,14 @@ impl RolloutWorker {
                 trajectory.truncate_steps(r.stop_window);
                 break;
             }
+        }
+        if !random_only && !self.frontier_goal_distance.is_nan() {
+            let d = self.env.oracle_distance(&self.obs, self.env.final_goal());
+            self.go_end_distance = if self.go_end_distance.is_nan() {
+                d
+            } else {
+                GO_END_DECAY * self.go_end_distance + (1.0 - GO_END_DECAY) * d
+            };
         }
         // Explore: random actions, each repeating the previous one with some probability.
         let explore_steps = if random_only {

@@ -40,3 +40,22 @@ fn the_best_explored_distance_is_never_above_any_visited_state_or_the_frontier_g
     );
     assert!(frontier >= worker.best_explored_distance());
 }
+
+#[test]
+fn the_go_phase_end_is_reported_only_once_a_frontier_goal_was_commanded() {
+    let config = four_rooms();
+    let mut worker = RolloutWorker::new(0, &config, 7);
+    for _ in 0..config.rollout.random_episodes {
+        worker.explore_episode();
+        assert!(
+            worker.go_end_distance().is_nan(),
+            "random episodes have no go phase"
+        );
+    }
+    let mut seen = Vec::new();
+    for _ in 0..5 {
+        worker.explore_episode();
+        seen.push(worker.go_end_distance());
+    }
+    assert!(seen.iter().all(|d| d.is_finite() && *d >= 0.0), "{seen:?}");
+}

@@ -304,6 +304,7 @@ pub fn run_rollout(
             "best_explored_distance",
             worker.best_explored_distance() as f64,
         );
+        rt.set("go_end_distance", worker.go_end_distance() as f64);
         let stats = trajectories.stats();
         rt.set_counter("sent_trajectories", stats.sent);
         rt.set_counter("waited_sends", stats.waited);
@@ -331,6 +332,7 @@ fn evaluate(worker: &mut RolloutWorker, config: &RunConfig, rt: &mut ActorRuntim
         distance = distance / n,
         frontier_goal_distance = worker.frontier_goal_distance(),
         best_explored_distance = worker.best_explored_distance(),
+        go_end_distance = worker.go_end_distance(),
         "eval"
     );
     rt.add(keys::EVALS, 1);

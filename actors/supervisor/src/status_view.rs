@@ -117,8 +117,10 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
 }
 
 /// Where the search stands, by the benchmark's oracle: the last evaluation, the state the
-/// commanded frontier goal came from, and the closest any training state came to the goal.
-/// A frontier far ahead of the evaluations says exploration works and the policy lags.
+/// commanded frontier goal came from, where the policy's go phase toward such goals ends, and
+/// the closest any training state came to the goal. A frontier far ahead of the evaluations
+/// says exploration works and the policy lags; a go phase that ends at the frontier while the
+/// evaluations do not says the policy reaches the goals it trains toward but not the task's.
 fn progress_line(rollout: &ActorStatus) -> Option<String> {
     let v = |key: &str| rollout.values.get(key).copied();
     let eval = v("eval_distance")?;
@@ -128,6 +130,9 @@ fn progress_line(rollout: &ActorStatus) -> Option<String> {
     );
     if let Some(d) = v("frontier_goal_distance") {
         let _ = write!(line, ", frontier goal {d:.3}");
+    }
+    if let Some(d) = v("go_end_distance") {
+        let _ = write!(line, ", go phase ends at {d:.3}");
     }
     if let Some(d) = v("best_explored_distance") {
         let _ = write!(line, ", best explored {d:.3}");
@@ -165,13 +170,14 @@ mod tests {
             ("eval_distance", 11.5),
             ("eval_success", 0.0),
             ("frontier_goal_distance", 2.25),
+            ("go_end_distance", 2.5),
             ("best_explored_distance", 1.99),
         ]))
         .unwrap();
         assert_eq!(
             line,
             "oracle distance to the goal: last eval 11.500 (success 0.00), \
-             frontier goal 2.250, best explored 1.990"
+             frontier goal 2.250, go phase ends at 2.500, best explored 1.990"
         );
     }
 
