@@ -115,6 +115,11 @@ const STILL_LINEAR: f32 = 0.01;
 const STILL_ANGULAR: f32 = 0.1;
 /// Settling ends after this many consecutive physics steps with every body still.
 const STILL_STEPS: usize = 8;
+/// Angular damping of every object (1/s). Rapier has no rolling resistance, so a cylinder
+/// that topples onto its side rolled across the table for ever (regression: Bandu's cylinder
+/// went 0.25 m further each step, until 3 m from the table's centre, and greedy policies that
+/// stack in the wrong order threw the evaluation's distance from 3 to 8.7); this stands in.
+const ROLLING_DAMPING: f32 = 5.0;
 /// Half-size and half-thickness of the table slab (its top is at z = 0).
 const TABLE_HALF: f32 = 1.5;
 const TABLE_THICKNESS: f32 = 0.05;
@@ -589,7 +594,9 @@ fn build_scene(p: &StackingParams, starts: &[[f32; 2]]) -> Scene {
     let mut colliders = Vec::with_capacity(p.objects.len());
     for (o, s) in p.objects.iter().zip(starts) {
         let (body, collider) = world.insert(
-            RigidBodyBuilder::dynamic().translation(Vector::new(s[0], s[1], o.half_extents[2])),
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(s[0], s[1], o.half_extents[2]))
+                .angular_damping(ROLLING_DAMPING),
             object_collider(o, p.friction),
         );
         bodies.push(body);

@@ -774,3 +774,45 @@ fn a_bandu_block_on_one_pillar_only_falls() {
     let obs = move_object(&mut env, xy(&s0, 2), [0.57, 0.2 + 0.065]);
     assert!(z(&obs, 4, 2) < BLOCK_Z - 0.02, "{obs:?}");
 }
+
+/// Picks at a random object's current spot and places near the stack's goal, as a policy
+/// that has learnt to stack (in any order) would: objects land on each other all the time.
+fn stacking_attempts(env: &mut PickPlace, seed: u64, episodes: usize, steps: usize) -> f32 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = env.params().objects.len();
+    let goals: Vec<[f32; 2]> = env.params().objects.iter().map(|o| o.goal).collect();
+    let mut worst: f32 = 0.0;
+    for e in 0..episodes {
+        let mut obs = reset(env, seed + e as u64);
+        for _ in 0..steps {
+            let target = if obs[2] < 0.5 {
+                xy(&obs, rng.gen_range(0..n))
+            } else {
+                let g = goals[rng.gen_range(0..n)];
+                [
+                    g[0] + rng.gen_range(-0.02..0.02),
+                    g[1] + rng.gen_range(-0.02..0.02),
+                ]
+            };
+            obs = act(env, target);
+            for i in 0..n {
+                let [x, y] = xy(&obs, i);
+                worst = worst.max((x - 0.5).abs()).max(y.abs());
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn objects_dropped_on_each_other_stay_near_the_table() {
+    // The table's reach: objects start within 0.2 of x = 0.5 and 0.45 of y = 0; one that falls
+    // off an edge lands beside it. Far beyond means the physics threw it.
+    for (name, mut env) in [("stacking", stacking()), ("bandu", bandu())] {
+        let worst = stacking_attempts(&mut env, 3, 60, 12);
+        assert!(
+            worst < 0.8,
+            "{name}: an object went {worst} from the table's centre"
+        );
+    }
+}
