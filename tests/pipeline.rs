@@ -12,9 +12,12 @@ use std::time::Duration;
 #[test]
 fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behind() {
     let (_t, dir) = tempdir();
+    // Solved in 2,000-3,000 steps as a rule, but GCSL on this small task sometimes stays stuck
+    // at the start for a long stretch (once, on a loaded machine, for a whole 15,000-step
+    // budget): room for that, at no cost to a run that stops on success.
     let (ok, out) = wait_with_timeout(
-        start_run(&dir, &["run.timesteps=15000"]),
-        Duration::from_secs(120),
+        start_run(&dir, &["run.timesteps=40000"]),
+        Duration::from_secs(180),
     );
     assert!(ok, "{out}");
     let s = summary(&dir);
@@ -64,6 +67,21 @@ fn trajectories_and_labels_are_neither_lost_nor_duplicated_between_processes() {
     assert_eq!(counter(&dir, "rollout-0", "dropped_trajectories"), 0);
 }
 
+/// The episode counts of metrics.csv's rows, asserted strictly increasing.
+fn assert_each_evaluation_point_once(dir: &std::path::Path) -> Vec<u64> {
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let episodes: Vec<u64> = metrics
+        .lines()
+        .skip(1)
+        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        episodes.windows(2).all(|w| w[0] < w[1]),
+        "an evaluation point was evaluated twice:\n{metrics}"
+    );
+    episodes
+}
+
 #[test]
 fn a_worker_that_waits_for_the_learner_evaluates_once_per_evaluation_point() {
     // Regression: rollout worker 0 checked "is this an evaluation episode?" at the top of its
@@ -83,17 +101,8 @@ fn a_worker_that_waits_for_the_learner_evaluates_once_per_evaluation_point() {
         Duration::from_secs(120),
     );
     assert!(ok, "{out}");
-    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let episodes: Vec<u64> = metrics
-        .lines()
-        .skip(1)
-        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
-    assert!(episodes.len() >= 4, "too few evaluations: {metrics}");
-    assert!(
-        episodes.windows(2).all(|w| w[0] < w[1]),
-        "an evaluation point was evaluated twice:\n{metrics}"
-    );
+    let episodes = assert_each_evaluation_point_once(&dir);
+    assert!(episodes.len() >= 4, "too few evaluations: {episodes:?}");
     let evaluations = counter(&dir, "rollout-0", "evals");
     let points = counter(&dir, "rollout-0", "episodes") / 10 + 1;
     assert!(
@@ -195,16 +204,7 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
     // Every evaluation point once, across the worker's restart too. (Whether the task then
     // gets solved is not asserted: on this small task GCSL sometimes stays stuck at the start
     // for a whole short run, with or without kills; the short run above asserts solving.)
-    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let points: Vec<u64> = metrics
-        .lines()
-        .skip(1)
-        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
-    assert!(
-        points.windows(2).all(|w| w[0] < w[1]),
-        "an evaluation point was evaluated twice:\n{metrics}"
-    );
+    assert_each_evaluation_point_once(&dir);
     assert!(
         huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
         "a killed actor's shared memory was left behind"

@@ -67,20 +67,20 @@ pub fn load_replay(
 ) -> Result<ReplayBuffer> {
     let what = || format!("replay buffer {}", path.display());
     let tensors = Tensor::read_safetensors(path).with_context(what)?;
-    let get_i64 = |name: &str| -> Result<Vec<i64>> {
-        let t = tensors
+    fn get<T: tch::kind::Element + Copy>(
+        tensors: &[(String, Tensor)],
+        name: &str,
+        what: &str,
+    ) -> Result<Vec<T>> {
+        let (_, t) = tensors
             .iter()
             .find(|(n, _)| n == name)
-            .with_context(|| format!("{}: no tensor {name}", what()))?;
-        Vec::<i64>::try_from(&t.1).with_context(|| format!("{}: tensor {name}", what()))
-    };
-    let get_f32 = |name: &str| -> Result<Vec<f32>> {
-        let t = tensors
-            .iter()
-            .find(|(n, _)| n == name)
-            .with_context(|| format!("{}: no tensor {name}", what()))?;
-        Vec::<f32>::try_from(&t.1).with_context(|| format!("{}: tensor {name}", what()))
-    };
+            .with_context(|| format!("{what}: no tensor {name}"))?;
+        Vec::<T>::try_from(t).with_context(|| format!("{what}: tensor {name}"))
+    }
+    let file = what();
+    let get_i64 = |name: &str| get::<i64>(&tensors, name, &file);
+    let get_f32 = |name: &str| get::<f32>(&tensors, name, &file);
     let dims = get_i64("dims")?;
     let want = [obs_dim as i64, action_dim as i64, goal_dim as i64];
     if dims != want {
