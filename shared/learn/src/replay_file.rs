@@ -65,8 +65,8 @@ pub fn load_replay(
     action_dim: usize,
     goal_dim: usize,
 ) -> Result<ReplayBuffer> {
-    let what = || format!("replay buffer {}", path.display());
-    let tensors = Tensor::read_safetensors(path).with_context(what)?;
+    let file = format!("replay buffer {}", path.display());
+    let tensors = Tensor::read_safetensors(path).with_context(|| file.clone())?;
     fn get<T: tch::kind::Element + Copy>(
         tensors: &[(String, Tensor)],
         name: &str,
@@ -78,16 +78,12 @@ pub fn load_replay(
             .with_context(|| format!("{what}: no tensor {name}"))?;
         Vec::<T>::try_from(t).with_context(|| format!("{what}: tensor {name}"))
     }
-    let file = what();
     let get_i64 = |name: &str| get::<i64>(&tensors, name, &file);
     let get_f32 = |name: &str| get::<f32>(&tensors, name, &file);
     let dims = get_i64("dims")?;
     let want = [obs_dim as i64, action_dim as i64, goal_dim as i64];
     if dims != want {
-        bail!(
-            "{}: dimensions (obs, action, goal) {dims:?}, this run has {want:?}",
-            what()
-        );
+        bail!("{file}: dimensions (obs, action, goal) {dims:?}, this run has {want:?}");
     }
     let (lengths, meta) = (get_i64("lengths")?, get_i64("meta")?);
     let (states, actions, goals) = (get_f32("states")?, get_f32("actions")?, get_f32("goals")?);
@@ -99,10 +95,7 @@ pub fn load_replay(
         || actions.len() != steps * action_dim
         || goals.len() != n * goal_dim
     {
-        bail!(
-            "{}: the arrays do not agree with {n} trajectories of {steps} steps",
-            what()
-        );
+        bail!("{file}: the arrays do not agree with {n} trajectories of {steps} steps");
     }
     let mut buffer = ReplayBuffer::new(capacity);
     let (mut s, mut a) = (0, 0);
@@ -112,7 +105,7 @@ pub fn load_replay(
         let kind = u8::try_from(m[2])
             .map_err(|e| e.to_string())
             .and_then(EpisodeKind::try_from)
-            .map_err(|e| anyhow::anyhow!("{}: trajectory {i}: {e}", what()))?;
+            .map_err(|e| anyhow::anyhow!("{file}: trajectory {i}: {e}"))?;
         let mut t = Trajectory::with_capacity(obs_dim, action_dim, goal_dim, len);
         t.worker = m[0] as u32;
         t.episode = m[1] as u64;
