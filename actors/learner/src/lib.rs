@@ -37,6 +37,7 @@ impl Learner {
             obs_dim,
             goal_range.len(),
             actions,
+            l.action_mixture,
             &NetConfig {
                 hidden: l.hidden.clone(),
                 fourier: l.fourier,

@@ -94,6 +94,7 @@ impl RolloutWorker {
             spec.obs_dim,
             spec.goal_dim(),
             &action_kind,
+            l.action_mixture,
             &NetConfig {
                 hidden: l.hidden.clone(),
                 fourier: l.fourier,

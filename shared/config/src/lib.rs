@@ -182,7 +182,18 @@ pub struct LearnerConfig {
     pub updates_per_episode: usize,
     pub max_grad_norm: f64,
     pub replay_trajectories: usize,
+    /// Gaussians in a continuous policy's mixture (1: the paper's tanh-Gaussian); discrete
+    /// policies ignore it.
+    #[serde(default = "one_component")]
+    pub action_mixture: usize,
 }
+
+fn one_component() -> usize {
+    1
+}
+
+/// Most Gaussians of a continuous policy (mirrors `huge_learn::policy::MAX_MIXTURE_COMPONENTS`).
+pub const MAX_ACTION_MIXTURE: usize = 8;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -467,6 +478,16 @@ impl RunConfig {
         at_least("learner.batch_size", l.batch_size, 1)?;
         positive("learner.max_grad_norm", l.max_grad_norm)?;
         at_least("learner.replay_trajectories", l.replay_trajectories, 1)?;
+        at_least("learner.action_mixture", l.action_mixture, 1)?;
+        if l.action_mixture > MAX_ACTION_MIXTURE {
+            return Err((
+                "learner.action_mixture".into(),
+                format!(
+                    "expected at most {MAX_ACTION_MIXTURE} components, got {}",
+                    l.action_mixture
+                ),
+            ));
+        }
         let s = &self.selector;
         widths("selector.hidden", &s.hidden)?;
         positive("selector.learning_rate", s.learning_rate)?;

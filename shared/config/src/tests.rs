@@ -219,3 +219,21 @@ fn the_maze_counts_the_agent_stuck_within_half_a_cell_as_the_original_does() {
     assert_eq!(shipped("maze").rollout.stop_radius, 0.5);
     assert_eq!(shipped("four_rooms").rollout.stop_radius, 0.05);
 }
+
+#[test]
+fn a_bad_mixture_size_is_refused_naming_the_key() {
+    let stacking = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/block_stacking.toml"
+    ))
+    .unwrap();
+    for (set, wanted) in [
+        ("learner.action_mixture=0", "learner.action_mixture"),
+        ("learner.action_mixture=9", "at most 8"),
+    ] {
+        let err = parse(&stacking, &[set]).unwrap_err().to_string();
+        assert!(err.contains(wanted), "{set}: {err}");
+    }
+    let unset = parse(&paper_config(), &[]).unwrap();
+    assert_eq!(unset.learner.action_mixture, 1, "the default: one Gaussian");
+}

@@ -265,18 +265,19 @@ mod tests {
 
     #[test]
     fn gcsl_updates_lower_the_loss_on_a_fixed_batch() {
-        tch::manual_seed(0);
         let mut buffer = ReplayBuffer::new(10);
         buffer.push(walk(8, 0.0));
-        let policy = Policy::Discrete(crate::policy::DiscretePolicy::new(
-            2,
-            2,
-            9,
-            &NetConfig {
-                hidden: vec![32, 32],
-                fourier: false,
-            },
-        ));
+        let policy = crate::seeded_init(0, || {
+            Policy::Discrete(crate::policy::DiscretePolicy::new(
+                2,
+                2,
+                9,
+                &NetConfig {
+                    hidden: vec![32, 32],
+                    fourier: false,
+                },
+            ))
+        });
         let settings = GcslSettings {
             learning_rate: 1e-2,
             batch_size: 32,

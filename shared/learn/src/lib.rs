@@ -1,7 +1,8 @@
 //! The learning half of HUGE, on tch (libtorch):
 //!
 //! - [`net`]: the MLP both models share, with the optional trainable Fourier-feature first layer.
-//! - [`policy`]: the goal-conditioned discrete policy pi(a | s, g).
+//! - [`policy`]: the goal-conditioned policy pi(a | s, g): categorical for discrete actions,
+//!   a tanh-Gaussian (or a mixture of them) for box actions.
 //! - [`selector`]: the goal selector f(s, g), trained from pairwise comparisons (Bradley-Terry).
 //! - [`gcsl`]: the replay buffer and the hindsight-relabelled supervised policy update.
 //! - [`weights`]: flat f32 snapshots (what travels between actors) and safetensors checkpoints.
@@ -56,4 +57,17 @@ pub fn flush_denormals_to_zero() {
         use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
         _mm_setcsr(_mm_getcsr() | 0x8040);
     }
+}
+
+/// Runs `init` (building networks) right after seeding libtorch's generator, under a lock:
+/// the generator is global and the test harness runs tests on parallel threads, so without
+/// the lock one test's seed could initialise another's network.
+#[cfg(test)]
+pub(crate) fn seeded_init<T>(seed: i64, init: impl FnOnce() -> T) -> T {
+    static GENERATOR: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _only_us = GENERATOR
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
+    tch::manual_seed(seed);
+    init()
 }

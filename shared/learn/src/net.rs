@@ -121,10 +121,9 @@ mod tests {
 
     #[test]
     fn fourier_weights_have_the_configured_spread_and_biases_lie_in_minus_one_to_one() {
-        tch::manual_seed(0);
         let vs = nn::VarStore::new(Device::Cpu);
         let input = 4;
-        let f = FourierFeatures::new(vs.root() / "f", input);
+        let f = crate::seeded_init(0, || FourierFeatures::new(vs.root() / "f", input));
         assert_eq!(
             f.weight.size(),
             vec![FOURIER_WIDTH_PER_INPUT * input, input]
@@ -146,9 +145,8 @@ mod tests {
 
     #[test]
     fn fourier_features_are_sines_of_the_affine_map() {
-        tch::manual_seed(1);
         let vs = nn::VarStore::new(Device::Cpu);
-        let f = FourierFeatures::new(vs.root() / "f", 2);
+        let f = crate::seeded_init(1, || FourierFeatures::new(vs.root() / "f", 2));
         let x = Tensor::from_slice(&[0.3f32, -0.2]).view([1, 2]);
         let y = f.forward(&x);
         let manual = ((x.matmul(&f.weight.tr()) + &f.bias) * std::f64::consts::PI).sin();

@@ -1,4 +1,5 @@
-//! The goal-conditioned discrete policy pi(a | s, g) that GCSL trains.
+//! The goal-conditioned policy pi(a | s, g) that GCSL trains: a categorical over discrete
+//! actions, a tanh-Gaussian (or a mixture of them) over box actions.
 
 use crate::net::{Mlp, NetConfig};
 use rand::Rng;
@@ -165,13 +166,28 @@ pub const LOG_STD_MIN: f64 = -5.0;
 pub const LOG_STD_MAX: f64 = 2.0;
 const TANH_EDGE: f64 = 1.0 - 1e-6;
 
+/// Most mixture components a continuous policy may have (`learner.action_mixture`).
+pub const MAX_MIXTURE_COMPONENTS: usize = 8;
+/// Most network outputs of a continuous policy (`K * (1 + 2 * action_dim)`), so acting needs
+/// no heap buffer.
+const MAX_CONTINUOUS_OUTPUTS: usize = 128;
+
 /// The tanh-Gaussian policy for box actions (stacking, bandu): `u ~ N(mean(s, g), std(s, g))`,
 /// the action is `low + (tanh(u) + 1) / 2 * (high - low)`. Greedy acting takes `u = mean`.
+///
+/// With `components = K > 1` the Gaussian over `u` is a mixture of `K` diagonal Gaussians
+/// with state-dependent weights. Why: hindsight relabelling makes the pick-and-place targets
+/// multi-modal (toward a goal where two blocks moved, picking either is right; a missed pick
+/// anywhere on the table is relabelled too), and a single Gaussian's mean sits between the
+/// modes, a pick over bare table. Greedy acting then takes the component mean where the
+/// mixture's density is highest (an approximate mode), sampling draws a component by its
+/// weight. `K = 1` is exactly the paper's single tanh-Gaussian.
 pub struct ContinuousPolicy {
     pub vs: nn::VarStore,
     net: Mlp,
     pub obs_dim: usize,
     pub goal_dim: usize,
+    components: usize,
     low: Vec<f32>,
     high: Vec<f32>,
 }
@@ -182,14 +198,25 @@ impl ContinuousPolicy {
         goal_dim: usize,
         low: Vec<f32>,
         high: Vec<f32>,
+        components: usize,
         config: &NetConfig,
     ) -> Self {
         assert_eq!(low.len(), high.len(), "action bounds of different lengths");
+        assert!(
+            (1..=MAX_MIXTURE_COMPONENTS).contains(&components),
+            "1 to {MAX_MIXTURE_COMPONENTS} mixture components"
+        );
+        let outputs = Self::outputs(components, low.len());
+        assert!(
+            outputs <= MAX_CONTINUOUS_OUTPUTS,
+            "{components} components of {} dimensions need {outputs} outputs, at most {MAX_CONTINUOUS_OUTPUTS}",
+            low.len()
+        );
         let vs = nn::VarStore::new(crate::device());
         let net = Mlp::new(
             &vs.root(),
             (obs_dim + goal_dim) as i64,
-            2 * low.len() as i64,
+            outputs as i64,
             config,
         );
         ContinuousPolicy {
@@ -197,8 +224,19 @@ impl ContinuousPolicy {
             net,
             obs_dim,
             goal_dim,
+            components,
             low,
             high,
+        }
+    }
+
+    /// Network outputs: `[mean, log_std]` for one component (the paper's layout), else
+    /// `[logits (K), means (K * d), log_stds (K * d)]`.
+    fn outputs(components: usize, action_dim: usize) -> usize {
+        if components == 1 {
+            2 * action_dim
+        } else {
+            components * (1 + 2 * action_dim)
         }
     }
 
@@ -206,14 +244,26 @@ impl ContinuousPolicy {
         self.low.len()
     }
 
-    /// `(mean, log_std)`, each `[batch, action_dim]`.
-    pub fn forward(&self, input: &Tensor) -> (Tensor, Tensor) {
+    pub fn components(&self) -> usize {
+        self.components
+    }
+
+    /// `(log_weights [batch, K], mean [batch, K, d], log_std [batch, K, d])`.
+    pub fn forward(&self, input: &Tensor) -> (Tensor, Tensor, Tensor) {
         let out = self.net.forward(&input.to_device(self.vs.device()));
-        let parts = out.chunk(2, -1);
-        (
-            parts[0].shallow_clone(),
-            parts[1].clamp(LOG_STD_MIN, LOG_STD_MAX),
-        )
+        let (k, d) = (self.components as i64, self.action_dim() as i64);
+        let batch = out.size()[0];
+        let (logits, params) = if self.components == 1 {
+            (out.zeros_like().narrow(-1, 0, 1), out)
+        } else {
+            (out.narrow(-1, 0, k), out.narrow(-1, k, 2 * k * d))
+        };
+        let mean = params.narrow(-1, 0, k * d).reshape([batch, k, d]);
+        let log_std = params
+            .narrow(-1, k * d, k * d)
+            .reshape([batch, k, d])
+            .clamp(LOG_STD_MIN, LOG_STD_MAX);
+        (logits.log_softmax(-1, tch::Kind::Float), mean, log_std)
     }
 
     /// Writes one action toward `goal` into `out` (env units).
@@ -225,20 +275,32 @@ impl ContinuousPolicy {
         rng: &mut impl Rng,
         out: &mut [f32],
     ) {
-        let d = self.action_dim();
+        let (k, d) = (self.components, self.action_dim());
         let mut input = [0f32; 64];
         let n = self.obs_dim + self.goal_dim;
         input[..self.obs_dim].copy_from_slice(obs);
         input[self.obs_dim..n].copy_from_slice(goal);
-        let mut params = [0f32; 2 * MAX_DISCRETE_ACTIONS];
+        // [log_w (K), means (K * d), log_stds (K * d)]
+        let mut params = [0f32; MAX_CONTINUOUS_OUTPUTS];
+        let used = k * (1 + 2 * d);
         tch::no_grad(|| {
             let x = Tensor::from_slice(&input[..n]).view([1, n as i64]);
-            let (mean, log_std) = self.forward(&x);
-            let both = Tensor::cat(&[mean, log_std], -1).to_device(tch::Device::Cpu);
-            both.copy_data(&mut params[..2 * d], 2 * d);
+            let (log_w, mean, log_std) = self.forward(&x);
+            let all = Tensor::cat(&[log_w, mean.view([1, -1]), log_std.view([1, -1])], -1)
+                .to_device(tch::Device::Cpu);
+            all.copy_data(&mut params[..used], used);
         });
+        let (log_w, rest) = params[..used].split_at(k);
+        let (means, log_stds) = rest.split_at(k * d);
+        let c = if k == 1 {
+            0
+        } else if greedy {
+            mixture_mode_component(log_w, means, log_stds, d)
+        } else {
+            sample_softmax(log_w, rng)
+        };
         for i in 0..d {
-            let (mean, log_std) = (params[i] as f64, params[d + i] as f64);
+            let (mean, log_std) = (means[c * d + i] as f64, log_stds[c * d + i] as f64);
             let u = if greedy {
                 mean
             } else {
@@ -256,14 +318,43 @@ impl ContinuousPolicy {
         let high = Tensor::from_slice(&self.high).to_device(device);
         let y = ((actions.to_device(device) - &low) / (&high - &low) * 2.0 - 1.0)
             .clamp(-TANH_EDGE, TANH_EDGE);
-        let u = y.atanh();
-        let (mean, log_std) = self.forward(input);
+        let u = y.atanh().unsqueeze(1);
+        let (log_w, mean, log_std) = self.forward(input);
         let z = (u - mean) / log_std.exp();
         let per_dim = z.square() * 0.5 + log_std + 0.5 * (2.0 * std::f64::consts::PI).ln();
-        per_dim
-            .sum_dim_intlist(-1, false, tch::Kind::Float)
+        let log_component = -per_dim.sum_dim_intlist(-1, false, tch::Kind::Float);
+        -(log_w + log_component)
+            .logsumexp(-1, false)
             .mean(tch::Kind::Float)
     }
+}
+
+/// The component whose mean has the highest mixture density: an approximate mode of the
+/// mixture (a wide component of misses can outweigh a narrow one of good picks, yet its
+/// mean is no action anyone took).
+fn mixture_mode_component(log_w: &[f32], means: &[f32], log_stds: &[f32], d: usize) -> usize {
+    let k = log_w.len();
+    let mut best = (0, f64::NEG_INFINITY);
+    for c in 0..k {
+        let point = &means[c * d..(c + 1) * d];
+        // log sum_j w_j N(point; mean_j, std_j), by log-sum-exp over at most K terms.
+        let mut terms = [0f64; MAX_MIXTURE_COMPONENTS];
+        for (j, term) in terms[..k].iter_mut().enumerate() {
+            let mut log_p = log_w[j] as f64;
+            for i in 0..d {
+                let log_std = log_stds[j * d + i] as f64;
+                let z = (point[i] as f64 - means[j * d + i] as f64) / log_std.exp();
+                log_p -= 0.5 * z * z + log_std;
+            }
+            *term = log_p;
+        }
+        let max = terms[..k].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let density = max + terms[..k].iter().map(|t| (t - max).exp()).sum::<f64>().ln();
+        if density > best.1 {
+            best = (c, density);
+        }
+    }
+    best.0
 }
 
 fn standard_normal(rng: &mut impl Rng) -> f64 {
@@ -280,7 +371,16 @@ pub enum Policy {
 }
 
 impl Policy {
-    pub fn new(obs_dim: usize, goal_dim: usize, kind: &ActionKind, config: &NetConfig) -> Self {
+    /// `mixture_components` is the number of Gaussians of a continuous policy (1: the
+    /// paper's tanh-Gaussian); a discrete policy ignores it (a categorical is multi-modal
+    /// already).
+    pub fn new(
+        obs_dim: usize,
+        goal_dim: usize,
+        kind: &ActionKind,
+        mixture_components: usize,
+        config: &NetConfig,
+    ) -> Self {
         match kind {
             ActionKind::Discrete { n } => {
                 Policy::Discrete(DiscretePolicy::new(obs_dim, goal_dim, *n, config))
@@ -290,6 +390,7 @@ impl Policy {
                 goal_dim,
                 low.clone(),
                 high.clone(),
+                mixture_components,
                 config,
             )),
         }
@@ -332,7 +433,7 @@ impl Policy {
     }
 
     /// The supervised GCSL loss on relabelled `(state, goal) -> action` rows: cross-entropy
-    /// for discrete actions, the tanh-Gaussian negative log-likelihood for box actions.
+    /// for discrete actions, the tanh-Gaussian (mixture) negative log-likelihood for box actions.
     pub fn loss(&self, input: &Tensor, actions: &[f32]) -> Tensor {
         match self {
             Policy::Discrete(p) => {
@@ -359,11 +460,18 @@ mod continuous_tests {
 
     #[test]
     fn continuous_actions_stay_inside_their_box() {
+        for components in [1, 4] {
+            actions_stay_inside_their_box(components);
+        }
+    }
+
+    fn actions_stay_inside_their_box(components: usize) {
         let p = ContinuousPolicy::new(
             2,
             2,
             vec![0.3, -0.45],
             vec![0.7, 0.45],
+            components,
             &NetConfig {
                 hidden: vec![16],
                 fourier: false,
@@ -382,17 +490,19 @@ mod continuous_tests {
 
     #[test]
     fn maximising_the_likelihood_moves_the_greedy_action_to_the_demonstrated_one() {
-        tch::manual_seed(0);
-        let p = ContinuousPolicy::new(
-            2,
-            2,
-            vec![0.3, -0.45],
-            vec![0.7, 0.45],
-            &NetConfig {
-                hidden: vec![32],
-                fourier: false,
-            },
-        );
+        let p = crate::seeded_init(0, || {
+            ContinuousPolicy::new(
+                2,
+                2,
+                vec![0.3, -0.45],
+                vec![0.7, 0.45],
+                1,
+                &NetConfig {
+                    hidden: vec![32],
+                    fourier: false,
+                },
+            )
+        });
         let mut opt = nn::Adam::default().build(&p.vs, 1e-2).unwrap();
         let input = Tensor::from_slice(&[0.5f32, 0.1, 0.6, 0.2]).view([1, 4]);
         let target = Tensor::from_slice(&[0.62f32, -0.3]).view([1, 2]);
@@ -409,5 +519,97 @@ mod continuous_tests {
             (a[0] - 0.62).abs() < 0.01 && (a[1] + 0.3).abs() < 0.01,
             "greedy action {a:?}"
         );
+    }
+
+    /// Fits a policy to `targets` (env units), all from one input, and returns its greedy
+    /// action there.
+    fn greedy_after_fitting(components: usize, seed: i64, targets: &[[f32; 2]]) -> [f32; 2] {
+        let p = crate::seeded_init(seed, || {
+            ContinuousPolicy::new(
+                2,
+                2,
+                vec![0.3, -0.45],
+                vec![0.7, 0.45],
+                components,
+                &NetConfig {
+                    hidden: vec![32],
+                    fourier: false,
+                },
+            )
+        });
+        let mut opt = nn::Adam::default().build(&p.vs, 1e-2).unwrap();
+        let n = targets.len() as i64;
+        let input = Tensor::from_slice(&[0.5f32, 0.1, 0.6, 0.2])
+            .view([1, 4])
+            .repeat([n, 1]);
+        let flat: Vec<f32> = targets.iter().flatten().copied().collect();
+        let actions = Tensor::from_slice(&flat).view([n, 2]);
+        for _ in 0..600 {
+            let loss = p.nll(&input, &actions);
+            opt.backward_step(&loss);
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut a = [0f32; 2];
+        p.act(&[0.5, 0.1], &[0.6, 0.2], true, &mut rng, &mut a);
+        a
+    }
+
+    fn near(a: [f32; 2], b: [f32; 2], tolerance: f32) -> bool {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt() < tolerance
+    }
+
+    const BLOCK_A: [f32; 2] = [0.4, -0.3];
+    const BLOCK_B: [f32; 2] = [0.6, 0.3];
+
+    #[test]
+    fn a_single_gaussian_puts_its_greedy_action_between_two_demonstrated_picks() {
+        let targets: Vec<[f32; 2]> = (0..100)
+            .map(|i| if i % 2 == 0 { BLOCK_A } else { BLOCK_B })
+            .collect();
+        let a = greedy_after_fitting(1, 0, &targets);
+        assert!(
+            !near(a, BLOCK_A, 0.1) && !near(a, BLOCK_B, 0.1),
+            "greedy action {a:?}"
+        );
+    }
+
+    #[test]
+    fn a_mixture_puts_its_greedy_action_on_one_of_two_demonstrated_picks() {
+        let targets: Vec<[f32; 2]> = (0..100)
+            .map(|i| if i % 2 == 0 { BLOCK_A } else { BLOCK_B })
+            .collect();
+        let a = greedy_after_fitting(4, 0, &targets);
+        assert!(
+            near(a, BLOCK_A, 0.02) || near(a, BLOCK_B, 0.02),
+            "greedy action {a:?}"
+        );
+    }
+
+    #[test]
+    fn a_mixture_mostly_prefers_a_repeated_pick_over_misses_spread_across_the_table() {
+        // 30 % of the relabelled rows pick block A, the rest are picks that missed, anywhere.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let targets: Vec<[f32; 2]> = (0..200)
+            .map(|i| {
+                if i % 10 < 3 {
+                    BLOCK_A
+                } else {
+                    [rng.gen_range(0.3..0.7), rng.gen_range(-0.45..0.45)]
+                }
+            })
+            .collect();
+        // Not always: from some initialisations no component finds A (the weak components
+        // collapse onto single misses first); 5 of 31 seeds here, when this was written.
+        let on_a = (0..10)
+            .filter(|seed| near(greedy_after_fitting(4, *seed, &targets), BLOCK_A, 0.02))
+            .count();
+        assert!(
+            on_a >= 8,
+            "the mixture picked A from {on_a} of 10 initialisations"
+        );
+        for seed in 0..3 {
+            let single = greedy_after_fitting(1, seed, &targets);
+            assert!(!near(single, BLOCK_A, 0.05), "single Gaussian {single:?}");
+        }
     }
 }

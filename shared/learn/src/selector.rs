@@ -254,16 +254,17 @@ mod tests {
 
     #[test]
     fn the_selector_learns_to_rank_points_by_distance_from_comparisons() {
-        tch::manual_seed(0);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let selector = GoalSelector::new(
-            2,
-            2,
-            &NetConfig {
-                hidden: vec![64, 64],
-                fourier: false,
-            },
-        );
+        let selector = crate::seeded_init(0, || {
+            GoalSelector::new(
+                2,
+                2,
+                &NetConfig {
+                    hidden: vec![64, 64],
+                    fourier: false,
+                },
+            )
+        });
         let settings = SelectorSettings {
             learning_rate: 1e-3,
             batch_size: 64,

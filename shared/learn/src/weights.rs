@@ -80,17 +80,18 @@ mod tests {
     use tch::Device;
 
     fn store(seed: i64) -> VarStore {
-        tch::manual_seed(seed);
         let vs = VarStore::new(Device::Cpu);
-        let _ = Mlp::new(
-            &vs.root(),
-            2,
-            3,
-            &NetConfig {
-                hidden: vec![8, 8],
-                fourier: true,
-            },
-        );
+        crate::seeded_init(seed, || {
+            Mlp::new(
+                &vs.root(),
+                2,
+                3,
+                &NetConfig {
+                    hidden: vec![8, 8],
+                    fourier: true,
+                },
+            )
+        });
         vs
     }
 
