@@ -561,11 +561,16 @@ mod continuous_tests {
     const BLOCK_A: [f32; 2] = [0.4, -0.3];
     const BLOCK_B: [f32; 2] = [0.6, 0.3];
 
+    /// Relabelled rows from one (state, goal) toward which picking A or B is equally right.
+    fn picks_of_a_and_b() -> Vec<[f32; 2]> {
+        (0..100)
+            .map(|i| if i % 2 == 0 { BLOCK_A } else { BLOCK_B })
+            .collect()
+    }
+
     #[test]
     fn a_single_gaussian_puts_its_greedy_action_between_two_demonstrated_picks() {
-        let targets: Vec<[f32; 2]> = (0..100)
-            .map(|i| if i % 2 == 0 { BLOCK_A } else { BLOCK_B })
-            .collect();
+        let targets = picks_of_a_and_b();
         let a = greedy_after_fitting(1, 0, &targets);
         assert!(
             !near(a, BLOCK_A, 0.1) && !near(a, BLOCK_B, 0.1),
@@ -575,9 +580,7 @@ mod continuous_tests {
 
     #[test]
     fn a_mixture_puts_its_greedy_action_on_one_of_two_demonstrated_picks() {
-        let targets: Vec<[f32; 2]> = (0..100)
-            .map(|i| if i % 2 == 0 { BLOCK_A } else { BLOCK_B })
-            .collect();
+        let targets = picks_of_a_and_b();
         let a = greedy_after_fitting(4, 0, &targets);
         assert!(
             near(a, BLOCK_A, 0.02) || near(a, BLOCK_B, 0.02),
