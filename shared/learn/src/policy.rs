@@ -244,10 +244,6 @@ impl ContinuousPolicy {
         self.low.len()
     }
 
-    pub fn components(&self) -> usize {
-        self.components
-    }
-
     /// `(log_weights [batch, K], mean [batch, K, d], log_std [batch, K, d])`.
     pub fn forward(&self, input: &Tensor) -> (Tensor, Tensor, Tensor) {
         let out = self.net.forward(&input.to_device(self.vs.device()));
