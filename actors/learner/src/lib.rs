@@ -139,3 +139,15 @@ impl Learner {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_config_allows_exactly_the_mixture_sizes_the_policy_can_build() {
+        // huge-config cannot see huge-learn (it sits below it), so it keeps its own copy.
+        assert_eq!(
+            huge_config::MAX_ACTION_MIXTURE,
+            huge_learn::policy::MAX_MIXTURE_COMPONENTS
+        );
+    }
+}

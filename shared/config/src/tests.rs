@@ -1,11 +1,16 @@
 use super::*;
 
+fn shipped_path(name: &str) -> String {
+    format!("{}/../../configs/{name}.toml", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The text of a shipped config, `configs/NAME.toml`.
+fn shipped_text(name: &str) -> String {
+    std::fs::read_to_string(shipped_path(name)).unwrap()
+}
+
 fn paper_config() -> String {
-    std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/four_rooms.toml"
-    ))
-    .unwrap()
+    shipped_text("four_rooms")
 }
 
 fn parse(text: &str, overrides: &[&str]) -> Result<RunConfig, ConfigError> {
@@ -172,9 +177,7 @@ fn rounds_by_time_must_not_be_negative() {
 
 /// Every shipped benchmark config, parsed as `huge run` would.
 fn shipped(name: &str) -> RunConfig {
-    let path = format!("{}/../../configs/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(&path).unwrap();
-    RunConfig::parse(&text, Path::new(&path), &[]).unwrap()
+    RunConfig::parse(&shipped_text(name), Path::new(&shipped_path(name)), &[]).unwrap()
 }
 
 #[test]
@@ -222,11 +225,7 @@ fn the_maze_counts_the_agent_stuck_within_half_a_cell_as_the_original_does() {
 
 #[test]
 fn a_bad_mixture_size_is_refused_naming_the_key() {
-    let stacking = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/block_stacking.toml"
-    ))
-    .unwrap();
+    let stacking = shipped_text("block_stacking");
     for (set, wanted) in [
         ("learner.action_mixture=0", "learner.action_mixture"),
         ("learner.action_mixture=9", "at most 8"),

@@ -250,7 +250,7 @@ impl ContinuousPolicy {
         let (k, d) = (self.components as i64, self.action_dim() as i64);
         let batch = out.size()[0];
         let (logits, params) = if self.components == 1 {
-            (out.zeros_like().narrow(-1, 0, 1), out)
+            (Tensor::zeros([batch, 1], (out.kind(), out.device())), out)
         } else {
             (out.narrow(-1, 0, k), out.narrow(-1, k, 2 * k * d))
         };
@@ -461,18 +461,23 @@ mod continuous_tests {
         }
     }
 
-    fn actions_stay_inside_their_box(components: usize) {
-        let p = ContinuousPolicy::new(
+    /// A policy over the pick-and-place box from a 2D state toward a 2D goal.
+    fn box_policy(components: usize, hidden: i64) -> ContinuousPolicy {
+        ContinuousPolicy::new(
             2,
             2,
             vec![0.3, -0.45],
             vec![0.7, 0.45],
             components,
             &NetConfig {
-                hidden: vec![16],
+                hidden: vec![hidden],
                 fourier: false,
             },
-        );
+        )
+    }
+
+    fn actions_stay_inside_their_box(components: usize) {
+        let p = box_policy(components, 16);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let mut a = [0f32; 2];
         for _ in 0..500 {
@@ -486,19 +491,7 @@ mod continuous_tests {
 
     #[test]
     fn maximising_the_likelihood_moves_the_greedy_action_to_the_demonstrated_one() {
-        let p = crate::seeded_init(0, || {
-            ContinuousPolicy::new(
-                2,
-                2,
-                vec![0.3, -0.45],
-                vec![0.7, 0.45],
-                1,
-                &NetConfig {
-                    hidden: vec![32],
-                    fourier: false,
-                },
-            )
-        });
+        let p = crate::seeded_init(0, || box_policy(1, 32));
         let mut opt = nn::Adam::default().build(&p.vs, 1e-2).unwrap();
         let input = Tensor::from_slice(&[0.5f32, 0.1, 0.6, 0.2]).view([1, 4]);
         let target = Tensor::from_slice(&[0.62f32, -0.3]).view([1, 2]);
@@ -520,19 +513,7 @@ mod continuous_tests {
     /// Fits a policy to `targets` (env units), all from one input, and returns its greedy
     /// action there.
     fn greedy_after_fitting(components: usize, seed: i64, targets: &[[f32; 2]]) -> [f32; 2] {
-        let p = crate::seeded_init(seed, || {
-            ContinuousPolicy::new(
-                2,
-                2,
-                vec![0.3, -0.45],
-                vec![0.7, 0.45],
-                components,
-                &NetConfig {
-                    hidden: vec![32],
-                    fourier: false,
-                },
-            )
-        });
+        let p = crate::seeded_init(seed, || box_policy(components, 32));
         let mut opt = nn::Adam::default().build(&p.vs, 1e-2).unwrap();
         let n = targets.len() as i64;
         let input = Tensor::from_slice(&[0.5f32, 0.1, 0.6, 0.2])
