@@ -164,6 +164,11 @@ impl ActionKind {
 /// variance cannot make the likelihood infinite.
 pub const LOG_STD_MIN: f64 = -5.0;
 pub const LOG_STD_MAX: f64 = 2.0;
+/// The floor for a mixture's components, higher: with [`LOG_STD_MIN`] a weak component can
+/// collapse onto a single hindsight target (one missed pick) before any component covers the
+/// repeated one. It also keeps sampled actions spread by about e^-3 of the box's half-width
+/// (1 to 2 cm on the pick-and-place table), the scale of its 2 cm goal threshold.
+pub const MIXTURE_LOG_STD_MIN: f64 = -3.0;
 const TANH_EDGE: f64 = 1.0 - 1e-6;
 
 /// Most mixture components a continuous policy may have (`learner.action_mixture`).
@@ -244,6 +249,14 @@ impl ContinuousPolicy {
         self.low.len()
     }
 
+    fn log_std_floor(&self) -> f64 {
+        if self.components == 1 {
+            LOG_STD_MIN
+        } else {
+            MIXTURE_LOG_STD_MIN
+        }
+    }
+
     /// `(log_weights [batch, K], mean [batch, K, d], log_std [batch, K, d])`.
     pub fn forward(&self, input: &Tensor) -> (Tensor, Tensor, Tensor) {
         let out = self.net.forward(&input.to_device(self.vs.device()));
@@ -258,7 +271,7 @@ impl ContinuousPolicy {
         let log_std = params
             .narrow(-1, k * d, k * d)
             .reshape([batch, k, d])
-            .clamp(LOG_STD_MIN, LOG_STD_MAX);
+            .clamp(self.log_std_floor(), LOG_STD_MAX);
         (logits.log_softmax(-1, tch::Kind::Float), mean, log_std)
     }
 
@@ -566,7 +579,7 @@ mod continuous_tests {
     }
 
     #[test]
-    fn a_mixture_mostly_prefers_a_repeated_pick_over_misses_spread_across_the_table() {
+    fn a_mixture_prefers_a_repeated_pick_over_misses_spread_across_the_table() {
         // 30 % of the relabelled rows pick block A, the rest are picks that missed, anywhere.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let targets: Vec<[f32; 2]> = (0..200)
@@ -578,13 +591,14 @@ mod continuous_tests {
                 }
             })
             .collect();
-        // Not always: from some initialisations no component finds A (the weak components
-        // collapse onto single misses first); 5 of 31 seeds here, when this was written.
+        // Regression: with the single Gaussian's floor on the standard deviation (LOG_STD_MIN)
+        // the weak components collapsed onto single misses before any covered A, from 5 of 31
+        // initialisations; with MIXTURE_LOG_STD_MIN none of 31 did.
         let on_a = (0..10)
             .filter(|seed| near(greedy_after_fitting(4, *seed, &targets), BLOCK_A, 0.02))
             .count();
-        assert!(
-            on_a >= 8,
+        assert_eq!(
+            on_a, 10,
             "the mixture picked A from {on_a} of 10 initialisations"
         );
         for seed in 0..3 {
