@@ -523,6 +523,27 @@ mod continuous_tests {
         );
     }
 
+    #[test]
+    fn a_mixture_keeps_its_spread_above_a_higher_floor_than_one_gaussian() {
+        // One demonstrated action, repeated: the likelihood drives the spread to its floor.
+        let narrowest_log_std = |components| {
+            let p = crate::seeded_init(0, || box_policy(components, 32));
+            let mut opt = nn::Adam::default().build(&p.vs, 1e-2).unwrap();
+            let input = Tensor::from_slice(&[0.5f32, 0.1, 0.6, 0.2]).view([1, 4]);
+            let target = Tensor::from_slice(&[0.62f32, -0.3]).view([1, 2]);
+            for _ in 0..500 {
+                opt.backward_step(&p.nll(&input, &target));
+            }
+            let (_, _, log_std) = tch::no_grad(|| p.forward(&input));
+            log_std.min().double_value(&[])
+        };
+        let single = narrowest_log_std(1);
+        let mixture = narrowest_log_std(4);
+        assert!(single < MIXTURE_LOG_STD_MIN, "one Gaussian: {single}");
+        assert!(single >= LOG_STD_MIN - 1e-6, "one Gaussian: {single}");
+        assert!(mixture >= MIXTURE_LOG_STD_MIN - 1e-6, "mixture: {mixture}");
+    }
+
     /// Fits a policy to `targets` (env units), all from one input, and returns its greedy
     /// action there.
     fn greedy_after_fitting(components: usize, seed: i64, targets: &[[f32; 2]]) -> [f32; 2] {
