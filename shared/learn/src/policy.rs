@@ -527,14 +527,8 @@ mod continuous_tests {
     fn a_mixture_keeps_its_spread_above_a_higher_floor_than_one_gaussian() {
         // One demonstrated action, repeated: the likelihood drives the spread to its floor.
         let narrowest_log_std = |components| {
-            let p = crate::seeded_init(0, || box_policy(components, 32));
-            let mut opt = nn::Adam::default().build(&p.vs, 1e-2).unwrap();
-            let input = Tensor::from_slice(&[0.5f32, 0.1, 0.6, 0.2]).view([1, 4]);
-            let target = Tensor::from_slice(&[0.62f32, -0.3]).view([1, 2]);
-            for _ in 0..500 {
-                opt.backward_step(&p.nll(&input, &target));
-            }
-            let (_, _, log_std) = tch::no_grad(|| p.forward(&input));
+            let p = fitted(components, 0, &[[0.62, -0.3]], 500);
+            let (_, _, log_std) = tch::no_grad(|| p.forward(&one_input(1)));
             log_std.min().double_value(&[])
         };
         let single = narrowest_log_std(1);
@@ -544,21 +538,36 @@ mod continuous_tests {
         assert!(mixture >= MIXTURE_LOG_STD_MIN - 1e-6, "mixture: {mixture}");
     }
 
-    /// Fits a policy to `targets` (env units), all from one input, and returns its greedy
-    /// action there.
-    fn greedy_after_fitting(components: usize, seed: i64, targets: &[[f32; 2]]) -> [f32; 2] {
+    /// `n` rows of the one (state, goal) input the fitting tests use.
+    fn one_input(n: i64) -> Tensor {
+        Tensor::from_slice(&[0.5f32, 0.1, 0.6, 0.2])
+            .view([1, 4])
+            .repeat([n, 1])
+    }
+
+    /// A policy fitted by `steps` Adam steps to `targets` (env units), all from one input.
+    fn fitted(
+        components: usize,
+        seed: i64,
+        targets: &[[f32; 2]],
+        steps: usize,
+    ) -> ContinuousPolicy {
         let p = crate::seeded_init(seed, || box_policy(components, 32));
         let mut opt = nn::Adam::default().build(&p.vs, 1e-2).unwrap();
         let n = targets.len() as i64;
-        let input = Tensor::from_slice(&[0.5f32, 0.1, 0.6, 0.2])
-            .view([1, 4])
-            .repeat([n, 1]);
+        let input = one_input(n);
         let flat: Vec<f32> = targets.iter().flatten().copied().collect();
         let actions = Tensor::from_slice(&flat).view([n, 2]);
-        for _ in 0..600 {
+        for _ in 0..steps {
             let loss = p.nll(&input, &actions);
             opt.backward_step(&loss);
         }
+        p
+    }
+
+    /// The greedy action, at that input, of a policy fitted to `targets`.
+    fn greedy_after_fitting(components: usize, seed: i64, targets: &[[f32; 2]]) -> [f32; 2] {
+        let p = fitted(components, seed, targets, 600);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let mut a = [0f32; 2];
         p.act(&[0.5, 0.1], &[0.6, 0.2], true, &mut rng, &mut a);
