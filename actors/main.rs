@@ -130,6 +130,9 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
     },
+    /// What exploration reached: the learner's saved replay buffer of a run (running or
+    /// finished) read with the run's oracle: sub-tasks solved, commanded goals, goals reached.
+    Inspect { run_dir: PathBuf },
     /// Check a config without running anything.
     Check {
         config: PathBuf,
@@ -238,6 +241,10 @@ fn real_main() -> Result<()> {
                 .write_png(&out, scale)
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("{}", out.display());
+            Ok(())
+        }
+        Command::Inspect { run_dir } => {
+            print!("{}", huge_supervisor::inspect::inspect_run(&run_dir)?);
             Ok(())
         }
         Command::Check { config, overrides } => {

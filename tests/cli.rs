@@ -120,3 +120,27 @@ fn a_report_of_a_folder_that_is_no_run_names_it() {
     assert!(stderr.contains("no-such-run"), "{stderr}");
     assert!(stderr.contains("is it a run directory?"), "{stderr}");
 }
+
+#[test]
+fn inspecting_a_run_without_a_replay_buffer_names_the_file_and_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("lockstep-run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::copy(paper_config(), run.join("config.toml")).unwrap();
+    let (code, stderr) = huge(&["inspect", run.to_str().unwrap()], dir.path());
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("checkpoints/replay.safetensors: no replay buffer yet"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("a --lockstep run does not save one"),
+        "{stderr}"
+    );
+    let (code, stderr) = huge(&["inspect", "no-such-run"], dir.path());
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("no-such-run: not a run directory (no config.toml)"),
+        "{stderr}"
+    );
+}

@@ -209,6 +209,38 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
         huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
         "a killed actor's shared memory was left behind"
     );
+    // The replay buffer the restarted learner saved reads back with the run's oracle: every
+    // trajectory counted once in each table, explore episodes among them.
+    let inspection = huge_supervisor::inspect::inspect_run(&dir).unwrap();
+    let sum = |v: &[usize]| v.iter().sum::<usize>();
+    assert!(
+        inspection.trajectories >= 10 && inspection.kinds[1] >= 1,
+        "{inspection:?}"
+    );
+    for table in [
+        &inspection.best_state,
+        &inspection.last_state,
+        &inspection.commanded_goal,
+    ] {
+        assert_eq!(sum(table), inspection.trajectories, "{inspection:?}");
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_huge"))
+        .args(["inspect", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.starts_with(&format!(
+            "four_rooms: {} trajectories",
+            inspection.trajectories
+        )),
+        "{stdout}"
+    );
 }
 
 #[test]
