@@ -133,6 +133,25 @@ enum Command {
     /// What exploration reached: the learner's saved replay buffer of a run (running or
     /// finished) read with the run's oracle: sub-tasks solved, commanded goals, goals reached.
     Inspect { run_dir: PathBuf },
+    /// Evaluate a run's saved policy toward the task's goal: greedy, as the run's evaluations
+    /// (default), or sampling some steps; as many episodes as asked.
+    Eval {
+        run_dir: PathBuf,
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Probability that a step acts greedily, else it samples the policy (the go phase's
+        /// `rollout.greedy_prob`).
+        #[arg(long, default_value_t = 1.0)]
+        greedy_prob: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Write the first episode's states as PNGs into this folder (step-000.png, ...).
+        #[arg(long)]
+        frames: Option<PathBuf>,
+        /// With --frames: screen pixels per render pixel (the render is 64x64).
+        #[arg(long, default_value_t = 4)]
+        scale: u32,
+    },
     /// Check a config without running anything.
     Check {
         config: PathBuf,
@@ -241,6 +260,25 @@ fn real_main() -> Result<()> {
                 .write_png(&out, scale)
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("{}", out.display());
+            Ok(())
+        }
+        Command::Eval {
+            run_dir,
+            episodes,
+            greedy_prob,
+            seed,
+            frames,
+            scale,
+        } => {
+            let frames = frames.as_deref().map(|dir| (dir, scale));
+            let e = huge_supervisor::evaluate::evaluate_run(
+                &run_dir,
+                episodes,
+                greedy_prob,
+                seed,
+                frames,
+            )?;
+            print!("{e}");
             Ok(())
         }
         Command::Inspect { run_dir } => {

@@ -144,3 +144,28 @@ fn inspecting_a_run_without_a_replay_buffer_names_the_file_and_why() {
         "{stderr}"
     );
 }
+
+#[test]
+fn evaluating_a_run_refuses_a_bad_probability_and_a_run_without_a_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("no-policy-yet");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::copy(paper_config(), run.join("config.toml")).unwrap();
+    let run = run.to_str().unwrap();
+    let (code, stderr) = huge(&["eval", run, "--greedy-prob", "1.5"], dir.path());
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("--greedy-prob 1.5: expected a probability in [0, 1]"),
+        "{stderr}"
+    );
+    let (code, stderr) = huge(&["eval", run], dir.path());
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("checkpoints/policy.safetensors: no policy saved yet"),
+        "{stderr}"
+    );
+    assert!(
+        !dir.path().join("no-policy-yet/checkpoints").exists(),
+        "eval wrote into the run"
+    );
+}

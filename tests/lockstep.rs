@@ -143,6 +143,24 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
         serde_json::from_str(&std::fs::read_to_string(p.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["timesteps"], rows.last().unwrap().timesteps);
     assert!(std::fs::metadata(p.join("curve.png")).unwrap().len() > 1000);
+    // `huge eval` of the saved policy, greedy, reproduces the run's last evaluation: the same
+    // weights (the checkpoint is written after it), the same start (no start noise).
+    let last = rows.last().unwrap();
+    let frames = dir.path().join("frames");
+    let e = huge_supervisor::evaluate::evaluate_run(p, 3, 1.0, 9, Some((&frames, 1))).unwrap();
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    assert_eq!(e.success.len(), 3);
+    assert!(
+        (mean(&e.success) - last.eval_success).abs() < 1e-5,
+        "{e:?} {last:?}"
+    );
+    assert!(
+        (mean(&e.distance) - last.eval_distance).abs() < 1e-4,
+        "{e:?} {last:?}"
+    );
+    // The first episode's frames: its start and each of its horizon steps.
+    let pngs = std::fs::read_dir(&frames).unwrap().count();
+    assert_eq!(pngs, resolved.rollout.horizon + 1);
 }
 
 #[test]

@@ -262,16 +262,31 @@ impl RolloutWorker {
 
     /// A greedy episode of `horizon` steps toward the task's goal, without exploration.
     pub fn eval_episode(&mut self) -> Trajectory {
+        self.eval_episode_acting(1.0)
+    }
+
+    /// An episode of `horizon` steps toward the task's goal, without exploration, in which
+    /// each step acts greedily with probability `greedy_prob` and else samples the policy
+    /// (`huge eval --greedy-prob`: does the policy solve the task when it may sample, as in
+    /// its training episodes?).
+    pub fn eval_episode_acting(&mut self, greedy_prob: f64) -> Trajectory {
         let horizon = self.settings.rollout.horizon;
         let goal = self.env.final_goal().to_vec();
         let mut trajectory = self.start_trajectory(EpisodeKind::Eval, horizon);
         trajectory.commanded_goal.copy_from_slice(&goal);
         for _ in 0..horizon {
+            // Greedy without drawing a number, so that the runs' evaluations stay as they were.
+            let greedy = greedy_prob >= 1.0 || self.rng.gen_bool(greedy_prob.max(0.0));
             self.policy
-                .act(&self.obs, &goal, true, &mut self.rng, &mut self.action);
+                .act(&self.obs, &goal, greedy, &mut self.rng, &mut self.action);
             self.step(&mut trajectory);
         }
         trajectory
+    }
+
+    /// Acts with the weights of a learner's checkpoint (`checkpoints/policy.safetensors`).
+    pub fn load_policy_checkpoint(&mut self, path: &std::path::Path) -> Result<()> {
+        huge_learn::weights::load_checkpoint(self.policy.vs_mut(), path)
     }
 
     fn start_trajectory(&mut self, kind: EpisodeKind, capacity: usize) -> Trajectory {

@@ -16,6 +16,7 @@
 pub mod actor_runtime;
 pub mod attach;
 pub mod cleanup;
+pub mod evaluate;
 pub mod inspect;
 pub mod lockstep;
 pub mod pipeline;

@@ -1,0 +1,153 @@
+//! `huge eval RUN_DIR`: evaluates a run's saved policy (`checkpoints/policy.safetensors`)
+//! toward the task's goal, as the run's own evaluations do (greedy, `horizon` steps), or with
+//! sampled steps (`--greedy-prob`), for as many episodes as asked.
+//!
+//! A run's evaluations are few per point (`eval.episodes`) and always greedy; this answers
+//! "how good is the policy I have now", and whether a policy that fails greedily solves the
+//! task when it may sample, as its training episodes do.
+
+use anyhow::{bail, Context, Result};
+use huge_config::RunConfig;
+use huge_rollout::RolloutWorker;
+use std::fmt;
+use std::path::Path;
+
+/// What the episodes ended with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluation {
+    pub env: &'static str,
+    pub greedy_prob: f64,
+    pub horizon: usize,
+    pub num_subtasks: usize,
+    /// `ended_with[k]`: episodes whose last state solved `k` of the task's sub-tasks.
+    pub ended_with: Vec<usize>,
+    /// The success measure (solved sub-tasks / `num_subtasks`) of each episode's last state.
+    pub success: Vec<f32>,
+    /// The oracle distance of each episode's last state to the task's goal.
+    pub distance: Vec<f32>,
+    /// The run's success threshold (`run.success_threshold`).
+    pub success_threshold: f32,
+}
+
+/// Runs `episodes` episodes of the policy saved in `run_dir` (seeded by `seed`); with
+/// `frames`, writes the first episode's states as `frames/step-NNN.png` (renders with the
+/// goal marked, `scale` screen pixels per render pixel).
+pub fn evaluate_run(
+    run_dir: &Path,
+    episodes: usize,
+    greedy_prob: f64,
+    seed: u64,
+    frames: Option<(&Path, u32)>,
+) -> Result<Evaluation> {
+    if !(0.0..=1.0).contains(&greedy_prob) {
+        bail!("--greedy-prob {greedy_prob}: expected a probability in [0, 1]");
+    }
+    if episodes == 0 {
+        bail!("--episodes 0: expected at least 1");
+    }
+    if !run_dir.join("config.toml").exists() {
+        bail!(
+            "{}: not a run directory (no config.toml)",
+            run_dir.display()
+        );
+    }
+    let config = RunConfig::load(&run_dir.join("config.toml"), &[])?;
+    let checkpoint = run_dir.join("checkpoints").join("policy.safetensors");
+    if !checkpoint.exists() {
+        bail!(
+            "{}: no policy saved yet (a run saves it every pipeline.checkpoint_every_s, a \
+             --lockstep run at its end)",
+            checkpoint.display()
+        );
+    }
+    let guard = huge_learn::init_torch(seed, config.runtime.torch_threads);
+    let mut worker = RolloutWorker::new(0, &config, seed);
+    drop(guard);
+    worker.load_policy_checkpoint(&checkpoint)?;
+    let spec = worker.spec().clone();
+    let n = spec.num_subtasks;
+    let mut e = Evaluation {
+        env: spec.name,
+        greedy_prob,
+        horizon: config.rollout.horizon,
+        num_subtasks: n,
+        ended_with: vec![0; n + 1],
+        success: Vec::with_capacity(episodes),
+        distance: Vec::with_capacity(episodes),
+        success_threshold: config.run.success_threshold,
+    };
+    for episode in 0..episodes {
+        let t = worker.eval_episode_acting(greedy_prob);
+        let env = worker.env();
+        if let (0, Some((dir, scale))) = (episode, frames) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let mut image = huge_envs::Rgb64::default();
+            for step in 0..=t.len() {
+                env.render(t.state(step), Some(&t.commanded_goal), &mut image);
+                let path = dir.join(format!("step-{step:03}.png"));
+                image
+                    .write_png(&path, scale)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+        }
+        let success = env.success(t.final_state(), &t.commanded_goal);
+        e.success.push(success);
+        e.distance
+            .push(env.oracle_distance(t.final_state(), &t.commanded_goal));
+        e.ended_with[((success * n as f32).round() as usize).min(n)] += 1;
+    }
+    Ok(e)
+}
+
+fn mean(v: &[f32]) -> f64 {
+    v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64
+}
+
+fn std(v: &[f32]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|&x| (x as f64 - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+impl fmt::Display for Evaluation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let acting = if self.greedy_prob >= 1.0 {
+            "greedy, as the run's evaluations".to_string()
+        } else {
+            format!(
+                "each step greedy with probability {}, else sampled",
+                self.greedy_prob
+            )
+        };
+        writeln!(
+            f,
+            "{}: {} episodes of {} steps toward the task's goal ({acting})",
+            self.env,
+            self.success.len(),
+            self.horizon
+        )?;
+        let header = format!("sub-tasks solved at the end (of {})", self.num_subtasks);
+        write!(f, "{header:<36}")?;
+        for k in 0..=self.num_subtasks {
+            write!(f, " {k:>5}")?;
+        }
+        write!(f, "\n{:<36}", "  episodes")?;
+        for c in &self.ended_with {
+            write!(f, " {c:>5}")?;
+        }
+        let solved = self
+            .success
+            .iter()
+            .filter(|&&s| s >= self.success_threshold)
+            .count();
+        writeln!(
+            f,
+            "\nsuccess {:.3} (mean), final distance {:.4} +- {:.4} (mean +- std); success >= {} in \
+             {solved} of {}",
+            mean(&self.success),
+            mean(&self.distance),
+            std(&self.distance),
+            self.success_threshold,
+            self.success.len()
+        )
+    }
+}
