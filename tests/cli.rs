@@ -26,6 +26,15 @@ fn paper_config() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/four_rooms.toml")
 }
 
+/// A run directory `dir/name` that holds only the run's config, as a run does before its
+/// learner first saves anything.
+fn run_with_only_a_config(dir: &std::path::Path, name: &str) -> std::path::PathBuf {
+    let run = dir.join(name);
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::copy(paper_config(), run.join("config.toml")).unwrap();
+    run
+}
+
 #[test]
 fn a_bad_config_value_exits_with_an_error_naming_the_key_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
@@ -124,9 +133,7 @@ fn a_report_of_a_folder_that_is_no_run_names_it() {
 #[test]
 fn inspecting_a_run_without_a_replay_buffer_names_the_file_and_why() {
     let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("lockstep-run");
-    std::fs::create_dir_all(&run).unwrap();
-    std::fs::copy(paper_config(), run.join("config.toml")).unwrap();
+    let run = run_with_only_a_config(dir.path(), "lockstep-run");
     let (code, stderr) = huge(&["inspect", run.to_str().unwrap()], dir.path());
     assert_ne!(code, 0);
     assert!(
@@ -148,9 +155,7 @@ fn inspecting_a_run_without_a_replay_buffer_names_the_file_and_why() {
 #[test]
 fn evaluating_a_run_refuses_a_bad_probability_and_a_run_without_a_policy() {
     let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("no-policy-yet");
-    std::fs::create_dir_all(&run).unwrap();
-    std::fs::copy(paper_config(), run.join("config.toml")).unwrap();
+    let run = run_with_only_a_config(dir.path(), "no-policy-yet");
     let run = run.to_str().unwrap();
     let (code, stderr) = huge(&["eval", run, "--greedy-prob", "1.5"], dir.path());
     assert_ne!(code, 0);

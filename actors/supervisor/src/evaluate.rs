@@ -7,7 +7,6 @@
 //! task when it may sample, as its training episodes do.
 
 use anyhow::{bail, Context, Result};
-use huge_config::RunConfig;
 use huge_rollout::RolloutWorker;
 use std::fmt;
 use std::path::Path;
@@ -45,13 +44,7 @@ pub fn evaluate_run(
     if episodes == 0 {
         bail!("--episodes 0: expected at least 1");
     }
-    if !run_dir.join("config.toml").exists() {
-        bail!(
-            "{}: not a run directory (no config.toml)",
-            run_dir.display()
-        );
-    }
-    let config = RunConfig::load(&run_dir.join("config.toml"), &[])?;
+    let config = crate::run_dir::read_run_config(run_dir)?;
     let checkpoint = run_dir.join("checkpoints").join("policy.safetensors");
     if !checkpoint.exists() {
         bail!(

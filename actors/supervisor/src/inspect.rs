@@ -8,7 +8,6 @@
 //! from "exploration got there, the policy does not follow" (a learning problem).
 
 use anyhow::{bail, Context, Result};
-use huge_config::RunConfig;
 use huge_envs::Env;
 use huge_protocol::Trajectory;
 use std::collections::HashMap;
@@ -46,13 +45,7 @@ pub struct ReplayInspection {
 /// Reads `RUN_DIR/config.toml` and `RUN_DIR/checkpoints/replay.safetensors` and inspects
 /// the buffer with the run's environment.
 pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
-    if !run_dir.join("config.toml").exists() {
-        bail!(
-            "{}: not a run directory (no config.toml)",
-            run_dir.display()
-        );
-    }
-    let config = RunConfig::load(&run_dir.join("config.toml"), &[])?;
+    let config = crate::run_dir::read_run_config(run_dir)?;
     let replay = run_dir.join("checkpoints").join("replay.safetensors");
     if !replay.exists() {
         bail!(

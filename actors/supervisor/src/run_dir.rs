@@ -48,6 +48,19 @@ impl RunDir {
     }
 }
 
+/// The resolved config a run directory holds (`config.toml`), for the commands that read a
+/// run after the fact (`huge inspect`, `huge eval`).
+pub fn read_run_config(run_dir: &Path) -> Result<huge_config::RunConfig> {
+    let path = run_dir.join("config.toml");
+    if !path.exists() {
+        bail!(
+            "{}: not a run directory (no config.toml)",
+            run_dir.display()
+        );
+    }
+    Ok(huge_config::RunConfig::load(&path, &[])?)
+}
+
 /// A default run name: `<env>-<algorithm>-s<seed>-<unix time>`.
 pub fn default_run_name(env: &str, algorithm: &str, seed: u64) -> String {
     let now = std::time::SystemTime::now()
