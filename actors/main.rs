@@ -151,6 +151,10 @@ enum Command {
         /// With --frames: screen pixels per render pixel (the render is 64x64).
         #[arg(long, default_value_t = 4)]
         scale: u32,
+        /// Override a key of the run's config for this evaluation, e.g. another goal:
+        /// --set 'env.goal=[0.25, -0.2]' (what the networks' sizes depend on cannot change).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
     },
     /// Check a config without running anything.
     Check {
@@ -269,10 +273,12 @@ fn real_main() -> Result<()> {
             seed,
             frames,
             scale,
+            overrides,
         } => {
             let frames = frames.as_deref().map(|dir| (dir, scale));
             let e = huge_supervisor::evaluate::evaluate_run(
                 &run_dir,
+                &overrides,
                 episodes,
                 greedy_prob,
                 seed,

@@ -153,7 +153,7 @@ fn inspecting_a_run_without_a_replay_buffer_names_the_file_and_why() {
 }
 
 #[test]
-fn evaluating_a_run_refuses_a_bad_probability_and_a_run_without_a_policy() {
+fn evaluating_a_run_refuses_a_bad_probability_a_bad_override_and_a_run_without_a_policy() {
     let dir = tempfile::tempdir().unwrap();
     let run = run_with_only_a_config(dir.path(), "no-policy-yet");
     let run = run.to_str().unwrap();
@@ -163,6 +163,9 @@ fn evaluating_a_run_refuses_a_bad_probability_and_a_run_without_a_policy() {
         stderr.contains("--greedy-prob 1.5: expected a probability in [0, 1]"),
         "{stderr}"
     );
+    let (code, stderr) = huge(&["eval", run, "--set", "env.goall=[0.2, 0.2]"], dir.path());
+    assert_ne!(code, 0);
+    assert!(stderr.contains("unknown field `goall`"), "{stderr}");
     let (code, stderr) = huge(&["eval", run], dir.path());
     assert_ne!(code, 0);
     assert!(

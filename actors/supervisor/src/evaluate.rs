@@ -28,11 +28,13 @@ pub struct Evaluation {
     pub success_threshold: f32,
 }
 
-/// Runs `episodes` episodes of the policy saved in `run_dir` (seeded by `seed`); with
-/// `frames`, writes the first episode's states as `frames/step-NNN.png` (renders with the
-/// goal marked, `scale` screen pixels per render pixel).
+/// Runs `episodes` episodes of the policy saved in `run_dir` (seeded by `seed`), in the
+/// run's config with `overrides` (`key=value`: another goal, another start); with `frames`,
+/// writes the first episode's states as `frames/step-NNN.png` (renders with the goal marked,
+/// `scale` screen pixels per render pixel).
 pub fn evaluate_run(
     run_dir: &Path,
+    overrides: &[String],
     episodes: usize,
     greedy_prob: f64,
     seed: u64,
@@ -44,7 +46,7 @@ pub fn evaluate_run(
     if episodes == 0 {
         bail!("--episodes 0: expected at least 1");
     }
-    let config = crate::run_dir::read_run_config(run_dir)?;
+    let config = crate::run_dir::read_run_config(run_dir, overrides)?;
     let checkpoint = run_dir.join("checkpoints").join("policy.safetensors");
     if !checkpoint.exists() {
         bail!(

@@ -45,7 +45,7 @@ pub struct ReplayInspection {
 /// Reads `RUN_DIR/config.toml` and `RUN_DIR/checkpoints/replay.safetensors` and inspects
 /// the buffer with the run's environment.
 pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
-    let config = crate::run_dir::read_run_config(run_dir)?;
+    let config = crate::run_dir::read_run_config(run_dir, &[])?;
     let replay = run_dir.join("checkpoints").join("replay.safetensors");
     if !replay.exists() {
         bail!(

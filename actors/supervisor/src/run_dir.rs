@@ -48,9 +48,9 @@ impl RunDir {
     }
 }
 
-/// The resolved config a run directory holds (`config.toml`), for the commands that read a
-/// run after the fact (`huge inspect`, `huge eval`).
-pub fn read_run_config(run_dir: &Path) -> Result<huge_config::RunConfig> {
+/// The resolved config a run directory holds (`config.toml`) with `overrides` (`key=value`)
+/// applied, for the commands that read a run after the fact (`huge inspect`, `huge eval`).
+pub fn read_run_config(run_dir: &Path, overrides: &[String]) -> Result<huge_config::RunConfig> {
     let path = run_dir.join("config.toml");
     if !path.exists() {
         bail!(
@@ -58,7 +58,7 @@ pub fn read_run_config(run_dir: &Path) -> Result<huge_config::RunConfig> {
             run_dir.display()
         );
     }
-    Ok(huge_config::RunConfig::load(&path, &[])?)
+    Ok(huge_config::RunConfig::load(&path, overrides)?)
 }
 
 /// A default run name: `<env>-<algorithm>-s<seed>-<unix time>`.
