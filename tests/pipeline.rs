@@ -210,20 +210,19 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
         "a killed actor's shared memory was left behind"
     );
     // The replay buffer the restarted learner saved reads back with the run's oracle: every
-    // trajectory counted once in each table, explore episodes among them.
+    // trajectory counted once in each table (a commanded goal whose state has left the
+    // buffer, among the unknown), explore episodes among them.
     let inspection = huge_supervisor::inspect::inspect_run(&dir).unwrap();
     let sum = |v: &[usize]| v.iter().sum::<usize>();
     assert!(
         inspection.trajectories >= 10 && inspection.kinds[1] >= 1,
         "{inspection:?}"
     );
-    for table in [
-        &inspection.best_state,
-        &inspection.last_state,
-        &inspection.commanded_goal,
-    ] {
-        assert_eq!(sum(table), inspection.trajectories, "{inspection:?}");
-    }
+    let n = inspection.trajectories;
+    assert_eq!(sum(&inspection.best_state), n, "{inspection:?}");
+    assert_eq!(sum(&inspection.last_state), n, "{inspection:?}");
+    let commanded = sum(&inspection.commanded_goal) + inspection.commanded_unknown;
+    assert_eq!(commanded, n, "{inspection:?}");
     let out = Command::new(env!("CARGO_BIN_EXE_huge"))
         .args(["inspect", dir.to_str().unwrap()])
         .output()
