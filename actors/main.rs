@@ -145,7 +145,8 @@ enum Command {
         greedy_prob: f64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Write the first episode's states as PNGs into this folder (step-000.png, ...).
+        /// Write the first episode's states as PNGs into this folder (step-000.png, ...), and its
+        /// states, actions and distances as trajectory.csv.
         #[arg(long)]
         frames: Option<PathBuf>,
         /// With --frames: screen pixels per render pixel (the render is 64x64).

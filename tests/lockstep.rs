@@ -159,8 +159,17 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
         "{e:?} {last:?}"
     );
     // The first episode's frames: its start and each of its horizon steps.
-    let pngs = std::fs::read_dir(&frames).unwrap().count();
+    let pngs = std::fs::read_dir(&frames)
+        .unwrap()
+        .filter(|f| f.as_ref().unwrap().path().extension() == Some("png".as_ref()))
+        .count();
     assert_eq!(pngs, resolved.rollout.horizon + 1);
+    let csv = std::fs::read_to_string(frames.join("trajectory.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + resolved.rollout.horizon + 1,
+        "{csv}"
+    );
 }
 
 #[test]

@@ -31,7 +31,7 @@ pub struct Evaluation {
 /// Runs `episodes` episodes of the policy saved in `run_dir` (seeded by `seed`), in the
 /// run's config with `overrides` (`key=value`: another goal, another start); with `frames`,
 /// writes the first episode's states as `frames/step-NNN.png` (renders with the goal marked,
-/// `scale` screen pixels per render pixel).
+/// `scale` screen pixels per render pixel) and its numbers as `frames/trajectory.csv`.
 pub fn evaluate_run(
     run_dir: &Path,
     overrides: &[String],
@@ -77,13 +77,28 @@ pub fn evaluate_run(
         if let (0, Some((dir, scale))) = (episode, frames) {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             let mut image = huge_envs::Rgb64::default();
+            // Beside the pictures, the numbers: each step's state, the action taken from it
+            // and the oracle distance to the goal.
+            let mut csv = String::from("step,distance,action,state\n");
             for step in 0..=t.len() {
-                env.render(t.state(step), Some(&t.commanded_goal), &mut image);
+                let state = t.state(step);
+                env.render(state, Some(&t.commanded_goal), &mut image);
                 let path = dir.join(format!("step-{step:03}.png"));
                 image
                     .write_png(&path, scale)
                     .with_context(|| format!("writing {}", path.display()))?;
+                let action = if step < t.len() { t.action(step) } else { &[] };
+                let join = |v: &[f32]| {
+                    v.iter()
+                        .map(|x| x.to_string())
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                };
+                let distance = env.oracle_distance(state, &t.commanded_goal);
+                csv += &format!("{step},{distance},{},{}\n", join(action), join(state));
             }
+            let path = dir.join("trajectory.csv");
+            std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
         }
         let success = env.success(t.final_state(), &t.commanded_goal);
         e.success.push(success);
