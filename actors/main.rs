@@ -137,6 +137,10 @@ enum Command {
     /// (default), or sampling some steps; as many episodes as asked.
     Eval {
         run_dir: PathBuf,
+        /// Evaluate the policy of the latest evaluation that reached run.success_threshold
+        /// (checkpoints/policy-solved.safetensors) instead of the learner's latest.
+        #[arg(long)]
+        solved: bool,
         #[arg(long, default_value_t = 20)]
         episodes: usize,
         /// Probability that a step acts greedily, else it samples the policy (the go phase's
@@ -269,6 +273,7 @@ fn real_main() -> Result<()> {
         }
         Command::Eval {
             run_dir,
+            solved,
             episodes,
             greedy_prob,
             seed,
@@ -279,6 +284,7 @@ fn real_main() -> Result<()> {
             let frames = frames.as_deref().map(|dir| (dir, scale));
             let e = huge_supervisor::evaluate::evaluate_run(
                 &run_dir,
+                solved,
                 &overrides,
                 episodes,
                 greedy_prob,

@@ -166,6 +166,12 @@ fn evaluating_a_run_refuses_a_bad_probability_a_bad_override_and_a_run_without_a
     let (code, stderr) = huge(&["eval", run, "--set", "env.goall=[0.2, 0.2]"], dir.path());
     assert_ne!(code, 0);
     assert!(stderr.contains("unknown field `goall`"), "{stderr}");
+    let (code, stderr) = huge(&["eval", run, "--solved"], dir.path());
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("policy-solved.safetensors: no evaluation of this run has reached"),
+        "{stderr}"
+    );
     let (code, stderr) = huge(&["eval", run], dir.path());
     assert_ne!(code, 0);
     assert!(

@@ -113,6 +113,14 @@ fn a_short_run_learns_to_reach_a_goal_in_the_start_room_within_a_minute() {
         outcome.rows
     );
     assert!(
+        run_dir
+            .path
+            .join("checkpoints")
+            .join(huge_supervisor::run_dir::SOLVED_POLICY)
+            .is_file(),
+        "the solving evaluation's policy was not saved"
+    );
+    assert!(
         started.elapsed().as_secs() < 60,
         "took {:?}",
         started.elapsed()
@@ -147,7 +155,8 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
     // weights (the checkpoint is written after it), the same start (no start noise).
     let last = rows.last().unwrap();
     let frames = dir.path().join("frames");
-    let e = huge_supervisor::evaluate::evaluate_run(p, &[], 3, 1.0, 9, Some((&frames, 1))).unwrap();
+    let e = huge_supervisor::evaluate::evaluate_run(p, false, &[], 3, 1.0, 9, Some((&frames, 1)))
+        .unwrap();
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
     assert_eq!(e.success.len(), 3);
     assert!(

@@ -24,6 +24,14 @@ fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behi
     assert!(s["to_success"].is_object(), "not solved: {s}");
     let sup: SupervisorStatus = read_json(&dir.join("status/supervisor.json")).unwrap();
     assert!(sup.actors.iter().all(|a| a.state == "done"), "{sup:?}");
+    // The worker saved the weights that solved (the learner's own checkpoint has moved on);
+    // evaluated greedily from the same start, they solve again.
+    let e = huge_supervisor::evaluate::evaluate_run(&dir, true, &[], 5, 1.0, 0, None).unwrap();
+    let mean = e.success.iter().sum::<f32>() / e.success.len() as f32;
+    assert!(
+        mean >= e.success_threshold,
+        "the saved solving policy: {e:?}"
+    );
     assert!(
         huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
         "{:?}",

@@ -289,6 +289,11 @@ impl RolloutWorker {
         huge_learn::weights::load_checkpoint(self.policy.vs_mut(), path)
     }
 
+    /// Saves the weights it acts with, in the learner's checkpoint format.
+    pub fn save_policy_checkpoint(&self, path: &std::path::Path) -> Result<()> {
+        huge_learn::weights::save_checkpoint(self.policy.vs(), path)
+    }
+
     fn start_trajectory(&mut self, kind: EpisodeKind, capacity: usize) -> Trajectory {
         let mut t = Trajectory::with_capacity(
             self.spec.obs_dim,

@@ -28,12 +28,15 @@ pub struct Evaluation {
     pub success_threshold: f32,
 }
 
-/// Runs `episodes` episodes of the policy saved in `run_dir` (seeded by `seed`), in the
+/// Runs `episodes` episodes of the policy saved in `run_dir` (the learner's latest, or with
+/// `solved` the one of the latest evaluation that reached the success threshold; seeded by
+/// `seed`), in the
 /// run's config with `overrides` (`key=value`: another goal, another start); with `frames`,
 /// writes the first episode's states as `frames/step-NNN.png` (renders with the goal marked,
 /// `scale` screen pixels per render pixel) and its numbers as `frames/trajectory.csv`.
 pub fn evaluate_run(
     run_dir: &Path,
+    solved: bool,
     overrides: &[String],
     episodes: usize,
     greedy_prob: f64,
@@ -47,8 +50,20 @@ pub fn evaluate_run(
         bail!("--episodes 0: expected at least 1");
     }
     let config = crate::run_dir::read_run_config(run_dir, overrides)?;
-    let checkpoint = run_dir.join("checkpoints").join("policy.safetensors");
+    let checkpoint = if solved {
+        run_dir
+            .join("checkpoints")
+            .join(crate::run_dir::SOLVED_POLICY)
+    } else {
+        run_dir.join("checkpoints").join("policy.safetensors")
+    };
     if !checkpoint.exists() {
+        if solved {
+            bail!(
+                "{}: no evaluation of this run has reached run.success_threshold",
+                checkpoint.display()
+            );
+        }
         bail!(
             "{}: no policy saved yet (a run saves it every pipeline.checkpoint_every_s, a \
              --lockstep run at its end)",

@@ -9,7 +9,8 @@
 //! metrics.csv      one row per evaluation, flushed as written
 //! summary.json     headline numbers, replaced atomically
 //! curve.png        eval success and final distance against timesteps
-//! checkpoints/     policy.safetensors, selector.safetensors, replay.safetensors (the learner's)
+//! checkpoints/     policy.safetensors, selector.safetensors, replay.safetensors (the learner's),
+//!                  policy-solved.safetensors (the weights of the latest evaluation that solved)
 //! logs/            one log file per process
 //! ```
 

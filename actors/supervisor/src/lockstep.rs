@@ -12,7 +12,7 @@
 //! The roles exchange the same messages they exchange between processes, so the algorithm
 //! code is one and the same in both drivers. For a given seed the run is deterministic.
 
-use crate::run_dir::RunDir;
+use crate::run_dir::{RunDir, SOLVED_POLICY};
 use anyhow::{Context, Result};
 use huge_config::{Algorithm, RunConfig, TimestepAccounting};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
@@ -113,6 +113,10 @@ pub fn run_lockstep(
                 .oracle_distance(t.final_state(), &t.commanded_goal);
         }
         let n = config.eval.episodes as f32;
+        if success / n >= config.run.success_threshold {
+            rollout
+                .save_policy_checkpoint(&run_dir.path.join("checkpoints").join(SOLVED_POLICY))?;
+        }
         let row = MetricsRow {
             timesteps,
             episodes,

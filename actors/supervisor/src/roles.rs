@@ -252,7 +252,7 @@ pub fn run_rollout(
         load_latest(&mut worker)?;
         if index == 0 && worker.episodes % eval_every == 0 && evaluated_at != Some(worker.episodes)
         {
-            evaluate(&mut worker, config, rt)?;
+            evaluate(&mut worker, config, run_dir, rt)?;
             evaluated_at = Some(worker.episodes);
         }
         let random_phase = worker.episodes < config.rollout.random_episodes as u64;
@@ -314,7 +314,12 @@ pub fn run_rollout(
     rt.beat_now()
 }
 
-fn evaluate(worker: &mut RolloutWorker, config: &RunConfig, rt: &mut ActorRuntime) -> Result<()> {
+fn evaluate(
+    worker: &mut RolloutWorker,
+    config: &RunConfig,
+    run_dir: &Path,
+    rt: &mut ActorRuntime,
+) -> Result<()> {
     let (mut success, mut distance) = (0.0f64, 0.0f64);
     for _ in 0..config.eval.episodes {
         let t = worker.eval_episode();
@@ -324,6 +329,16 @@ fn evaluate(worker: &mut RolloutWorker, config: &RunConfig, rt: &mut ActorRuntim
             .oracle_distance(t.final_state(), &t.commanded_goal) as f64;
     }
     let n = config.eval.episodes as f64;
+    if success / n >= config.run.success_threshold as f64 {
+        // The weights that solved, before the learner moves on from them (its own checkpoint
+        // is its latest weights, and on a deterministic start a greedy policy's success can
+        // come and go within a few hundred updates).
+        worker.save_policy_checkpoint(
+            &run_dir
+                .join("checkpoints")
+                .join(crate::run_dir::SOLVED_POLICY),
+        )?;
+    }
     rt.set(keys::EVAL_SUCCESS, success / n);
     rt.set(keys::EVAL_DISTANCE, distance / n);
     tracing::info!(

@@ -3,6 +3,10 @@
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 
+/// In `checkpoints/`: the policy of the latest evaluation that reached `run.success_threshold`,
+/// saved by whoever evaluated (`policy.safetensors` is the learner's latest weights).
+pub const SOLVED_POLICY: &str = "policy-solved.safetensors";
+
 pub struct RunDir {
     pub path: PathBuf,
     pub name: String,
