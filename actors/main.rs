@@ -281,16 +281,15 @@ fn real_main() -> Result<()> {
             scale,
             overrides,
         } => {
-            let frames = frames.as_deref().map(|dir| (dir, scale));
-            let e = huge_supervisor::evaluate::evaluate_run(
-                &run_dir,
+            let options = huge_supervisor::evaluate::EvalOptions {
                 solved,
-                &overrides,
+                overrides: &overrides,
                 episodes,
                 greedy_prob,
                 seed,
-                frames,
-            )?;
+                frames: frames.as_deref().map(|dir| (dir, scale)),
+            };
+            let e = huge_supervisor::evaluate::evaluate_run(&run_dir, &options)?;
             print!("{e}");
             Ok(())
         }

@@ -155,8 +155,15 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
     // weights (the checkpoint is written after it), the same start (no start noise).
     let last = rows.last().unwrap();
     let frames = dir.path().join("frames");
-    let e = huge_supervisor::evaluate::evaluate_run(p, false, &[], 3, 1.0, 9, Some((&frames, 1)))
-        .unwrap();
+    let options = huge_supervisor::evaluate::EvalOptions {
+        solved: false,
+        overrides: &[],
+        episodes: 3,
+        greedy_prob: 1.0,
+        seed: 9,
+        frames: Some((&frames, 1)),
+    };
+    let e = huge_supervisor::evaluate::evaluate_run(p, &options).unwrap();
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
     assert_eq!(e.success.len(), 3);
     assert!(

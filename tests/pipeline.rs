@@ -26,7 +26,15 @@ fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behi
     assert!(sup.actors.iter().all(|a| a.state == "done"), "{sup:?}");
     // The worker saved the weights that solved (the learner's own checkpoint has moved on);
     // evaluated greedily from the same start, they solve again.
-    let e = huge_supervisor::evaluate::evaluate_run(&dir, true, &[], 5, 1.0, 0, None).unwrap();
+    let solved_policy_greedily = huge_supervisor::evaluate::EvalOptions {
+        solved: true,
+        overrides: &[],
+        episodes: 5,
+        greedy_prob: 1.0,
+        seed: 0,
+        frames: None,
+    };
+    let e = huge_supervisor::evaluate::evaluate_run(&dir, &solved_policy_greedily).unwrap();
     let mean = e.success.iter().sum::<f32>() / e.success.len() as f32;
     assert!(
         mean >= e.success_threshold,

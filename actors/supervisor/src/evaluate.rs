@@ -28,21 +28,33 @@ pub struct Evaluation {
     pub success_threshold: f32,
 }
 
-/// Runs `episodes` episodes of the policy saved in `run_dir` (the learner's latest, or with
-/// `solved` the one of the latest evaluation that reached the success threshold; seeded by
-/// `seed`), in the
-/// run's config with `overrides` (`key=value`: another goal, another start); with `frames`,
-/// writes the first episode's states as `frames/step-NNN.png` (renders with the goal marked,
-/// `scale` screen pixels per render pixel) and its numbers as `frames/trajectory.csv`.
-pub fn evaluate_run(
-    run_dir: &Path,
-    solved: bool,
-    overrides: &[String],
-    episodes: usize,
-    greedy_prob: f64,
-    seed: u64,
-    frames: Option<(&Path, u32)>,
-) -> Result<Evaluation> {
+/// What `huge eval` evaluates, and how.
+#[derive(Clone, Debug)]
+pub struct EvalOptions<'a> {
+    /// The weights of the latest evaluation that reached the success threshold
+    /// ([`crate::run_dir::SOLVED_POLICY`]) instead of the learner's latest.
+    pub solved: bool,
+    /// `key=value` changes to the run's config (another goal, another start).
+    pub overrides: &'a [String],
+    pub episodes: usize,
+    /// Probability that a step acts greedily, else it samples the policy.
+    pub greedy_prob: f64,
+    pub seed: u64,
+    /// Where to write the first episode as `step-NNN.png` (the goal marked, this many screen
+    /// pixels per render pixel) and `trajectory.csv`.
+    pub frames: Option<(&'a Path, u32)>,
+}
+
+/// Runs the episodes `options` asks for with a policy saved in `run_dir`.
+pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluation> {
+    let EvalOptions {
+        solved,
+        overrides,
+        episodes,
+        greedy_prob,
+        seed,
+        frames,
+    } = *options;
     if !(0.0..=1.0).contains(&greedy_prob) {
         bail!("--greedy-prob {greedy_prob}: expected a probability in [0, 1]");
     }
