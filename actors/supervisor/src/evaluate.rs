@@ -63,9 +63,7 @@ pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluat
     }
     let config = crate::run_dir::read_run_config(run_dir, overrides)?;
     let checkpoint = if solved {
-        run_dir
-            .join("checkpoints")
-            .join(crate::run_dir::SOLVED_POLICY)
+        crate::run_dir::solved_policy_path(run_dir)
     } else {
         run_dir.join("checkpoints").join("policy.safetensors")
     };

@@ -12,7 +12,7 @@
 //! The roles exchange the same messages they exchange between processes, so the algorithm
 //! code is one and the same in both drivers. For a given seed the run is deterministic.
 
-use crate::run_dir::{RunDir, SOLVED_POLICY};
+use crate::run_dir::{solved_policy_path, RunDir};
 use anyhow::{Context, Result};
 use huge_config::{Algorithm, RunConfig, TimestepAccounting};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
@@ -114,8 +114,7 @@ pub fn run_lockstep(
         }
         let n = config.eval.episodes as f32;
         if success / n >= config.run.success_threshold {
-            rollout
-                .save_policy_checkpoint(&run_dir.path.join("checkpoints").join(SOLVED_POLICY))?;
+            rollout.save_policy_checkpoint(&solved_policy_path(&run_dir.path))?;
         }
         let row = MetricsRow {
             timesteps,

@@ -333,11 +333,7 @@ fn evaluate(
         // The weights that solved, before the learner moves on from them (its own checkpoint
         // is its latest weights, and on a deterministic start a greedy policy's success can
         // come and go within a few hundred updates).
-        worker.save_policy_checkpoint(
-            &run_dir
-                .join("checkpoints")
-                .join(crate::run_dir::SOLVED_POLICY),
-        )?;
+        worker.save_policy_checkpoint(&crate::run_dir::solved_policy_path(run_dir))?;
     }
     rt.set(keys::EVAL_SUCCESS, success / n);
     rt.set(keys::EVAL_DISTANCE, distance / n);

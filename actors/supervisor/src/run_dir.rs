@@ -7,6 +7,11 @@ use std::path::{Path, PathBuf};
 /// saved by whoever evaluated (`policy.safetensors` is the learner's latest weights).
 pub const SOLVED_POLICY: &str = "policy-solved.safetensors";
 
+/// Where a run directory keeps [`SOLVED_POLICY`].
+pub fn solved_policy_path(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints").join(SOLVED_POLICY)
+}
+
 pub struct RunDir {
     pub path: PathBuf,
     pub name: String,
