@@ -10,6 +10,9 @@
 //!
 //! When the agent stops moving during step 2 (it reached the goal, or pushes into a wall) the
 //! stopped steps are redundant: they are dropped and exploration starts at once (paper E.4).
+//! With `rollout.explore_at_goal` the go phase also ends as soon as the commanded goal is
+//! reached (`Env::reached`): a pick-and-place policy at its goal keeps picking up and putting
+//! back what it placed, steps that never look stopped.
 //!
 //! The worker holds inference copies of the policy and the selector; it never trains them, it
 //! loads the weight snapshots the learner and the selector trainer publish.
@@ -220,6 +223,9 @@ impl RolloutWorker {
         // Go: the policy acts toward the commanded goal.
         let goal = self.commanded_goal.clone();
         for _ in 0..policy_steps {
+            if r.explore_at_goal && self.env.reached(&self.obs, &goal) {
+                break;
+            }
             let greedy = self.rng.gen_bool(r.greedy_prob);
             self.policy
                 .act(&self.obs, &goal, greedy, &mut self.rng, &mut self.action);

@@ -160,6 +160,10 @@ pub struct RolloutConfig {
     pub explore_length: usize,
     pub repeat_action_prob: f64,
     pub remove_redundant_steps: bool,
+    /// End the go phase when the commanded goal is reached (`Env::reached`) and explore at
+    /// once, instead of acting toward a goal already there until the frontier's step.
+    #[serde(default)]
+    pub explore_at_goal: bool,
     pub stop_window: usize,
     pub stop_radius: f32,
     pub random_episodes: usize,

@@ -133,6 +133,13 @@ pub trait Env: Send {
     /// The success measure of a final state in `[0, 1]`: solved sub-tasks / `num_subtasks`.
     fn success(&self, obs: &[f32], goal: &[f32]) -> f32;
 
+    /// Whether a state is at a goal in goal space (any goal, not only the task's): the go phase
+    /// of an exploration episode may end there (`rollout.explore_at_goal`). The default is full
+    /// success toward that goal.
+    fn reached(&self, obs: &[f32], goal: &[f32]) -> bool {
+        self.success(obs, goal) >= 1.0
+    }
+
     /// A 64x64 RGB top-down picture of a state, with the goal marked when given.
     fn render(&self, obs: &[f32], goal: Option<&[f32]>, out: &mut Rgb64);
 }

@@ -1019,6 +1019,17 @@ impl Env for PickPlace {
         self.placed_prefix(obs, goal) as f32 / self.num_objects() as f32
     }
 
+    /// The goal space holds no heights, and a frontier goal's objects need not be at their
+    /// goal heights, so `success` cannot say it: here the hand and every object are within
+    /// `goal_threshold` of the goal's (x, y), holding as the goal holds.
+    fn reached(&self, obs: &[f32], goal: &[f32]) -> bool {
+        let xy = |v: &[f32], k: usize| [v[k], v[k + 1]];
+        (obs[2] > 0.5) == (goal[2] > 0.5)
+            && std::iter::once(0)
+                .chain((0..self.num_objects()).map(|i| 3 + 2 * i))
+                .all(|k| distance(xy(obs, k), xy(goal, k)) < self.params.goal_threshold)
+    }
+
     /// The table from above, seen a little from the front (right is -y, up is +x, and a point
     /// at height `z` is drawn `OBLIQUE * z` further up): each object a prism in its colour
     /// ([`DRAW_SCALE`] times its size, upright), drawn lowest first so that a stack shows its

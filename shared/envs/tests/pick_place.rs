@@ -816,3 +816,42 @@ fn objects_dropped_on_each_other_stay_near_the_table() {
         );
     }
 }
+
+#[test]
+fn a_pick_place_goal_is_reached_when_hand_and_objects_match_it_in_xy_and_holding() {
+    let env = bandu();
+    let spec = env.spec().clone();
+    // A frontier goal: the cylinder placed, the rest where they start, the hand at the cylinder.
+    let start = [[0.5, 0.2], [0.41249626, 0.08437618], [0.61249626, -0.2]];
+    let state = bandu_state(
+        BANDU_GOALS[0],
+        [
+            [BANDU_GOALS[0][0], BANDU_GOALS[0][1], PILLAR_Z],
+            [start[0][0], start[0][1], PILLAR_Z],
+            [start[1][0], start[1][1], 0.025],
+            [start[2][0], start[2][1], 0.025],
+        ],
+    );
+    let goal = spec.goal_of(&state).to_vec();
+    assert!(env.reached(&state, &goal));
+    // Heights are not in the goal space: a different one still reaches it ...
+    let mut tilted = state.clone();
+    tilted[3 + 2 * 4] = 0.02;
+    assert!(env.reached(&tilted, &goal));
+    // ... and 1.9 cm off in x is within the 2 cm threshold, 2.1 cm is not, for the hand and
+    // for each object.
+    for k in [0, 3, 5, 7, 9] {
+        let mut near = state.clone();
+        near[k] += 0.019;
+        assert!(env.reached(&near, &goal), "coordinate {k} 1.9 cm off");
+        near[k] += 0.002;
+        assert!(!env.reached(&near, &goal), "coordinate {k} 2.1 cm off");
+    }
+    // Holding is part of the goal.
+    let mut holding = state.clone();
+    holding[2] = 1.0;
+    assert!(!env.reached(&holding, &goal));
+    // It is not the task's success: that state places one object of four.
+    assert_eq!(env.success(&state, env.final_goal()), 0.25);
+    assert!(!env.reached(&state, env.final_goal()));
+}
