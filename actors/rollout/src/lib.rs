@@ -55,6 +55,13 @@ impl RolloutSettings {
     }
 }
 
+/// Success and oracle distance of an episode's final state, or their means over episodes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeScore {
+    pub success: f64,
+    pub distance: f64,
+}
+
 pub struct RolloutWorker {
     pub id: u32,
     env: Box<dyn Env>,
@@ -269,6 +276,32 @@ impl RolloutWorker {
     /// A greedy episode of `horizon` steps toward the task's goal, without exploration.
     pub fn eval_episode(&mut self) -> Trajectory {
         self.eval_episode_acting(1.0)
+    }
+
+    /// The run's evaluation: `episodes` greedy episodes toward the task's goal, and their
+    /// mean success and mean oracle distance.
+    pub fn evaluate(&mut self, episodes: usize) -> EpisodeScore {
+        let (mut success, mut distance) = (0.0f64, 0.0f64);
+        for _ in 0..episodes {
+            let t = self.eval_episode();
+            let score = self.score(&t);
+            success += score.success;
+            distance += score.distance;
+        }
+        let n = episodes.max(1) as f64;
+        EpisodeScore {
+            success: success / n,
+            distance: distance / n,
+        }
+    }
+
+    /// How an episode ended: the success and oracle distance of its final state toward the
+    /// goal it was commanded toward.
+    pub fn score(&self, t: &Trajectory) -> EpisodeScore {
+        EpisodeScore {
+            success: self.env.success(t.final_state(), &t.commanded_goal) as f64,
+            distance: self.env.oracle_distance(t.final_state(), &t.commanded_goal) as f64,
+        }
     }
 
     /// An episode of `horizon` steps toward the task's goal, without exploration, in which

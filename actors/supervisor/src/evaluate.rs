@@ -125,10 +125,10 @@ pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluat
             let path = dir.join("trajectory.csv");
             std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
         }
-        let success = env.success(t.final_state(), &t.commanded_goal);
+        let score = worker.score(&t);
+        let success = score.success as f32;
         e.success.push(success);
-        e.distance
-            .push(env.oracle_distance(t.final_state(), &t.commanded_goal));
+        e.distance.push(score.distance as f32);
         e.ended_with[((success * n as f32).round() as usize).min(n)] += 1;
     }
     Ok(e)

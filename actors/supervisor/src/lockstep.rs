@@ -104,24 +104,17 @@ pub fn run_lockstep(
                         episodes: u64,
                         labels: u64|
      -> Result<MetricsRow> {
-        let (mut success, mut distance) = (0.0f32, 0.0f32);
-        for _ in 0..config.eval.episodes {
-            let t = rollout.eval_episode();
-            success += rollout.env().success(t.final_state(), &t.commanded_goal);
-            distance += rollout
-                .env()
-                .oracle_distance(t.final_state(), &t.commanded_goal);
-        }
-        let n = config.eval.episodes as f32;
-        if success / n >= config.run.success_threshold {
+        let score = rollout.evaluate(config.eval.episodes);
+        let (success, distance) = (score.success as f32, score.distance as f32);
+        if success >= config.run.success_threshold {
             rollout.save_policy_checkpoint(&solved_policy_path(&run_dir.path))?;
         }
         let row = MetricsRow {
             timesteps,
             episodes,
             labels,
-            eval_success: success / n,
-            eval_distance: distance / n,
+            eval_success: success,
+            eval_distance: distance,
             wall_s: started.elapsed().as_secs_f64(),
         };
         metrics.append(&row)?;

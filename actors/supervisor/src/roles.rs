@@ -22,7 +22,7 @@ use huge_labeller::{SyntheticLabeller, SyntheticSettings};
 use huge_learn::policy::ActionKind;
 use huge_learner::Learner;
 use huge_protocol::{Answer, EpisodeKind, Label, Model, WeightSnapshot};
-use huge_rollout::RolloutWorker;
+use huge_rollout::{EpisodeScore, RolloutWorker};
 use huge_selector::SelectorActor;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -320,27 +320,19 @@ fn evaluate(
     run_dir: &Path,
     rt: &mut ActorRuntime,
 ) -> Result<()> {
-    let (mut success, mut distance) = (0.0f64, 0.0f64);
-    for _ in 0..config.eval.episodes {
-        let t = worker.eval_episode();
-        success += worker.env().success(t.final_state(), &t.commanded_goal) as f64;
-        distance += worker
-            .env()
-            .oracle_distance(t.final_state(), &t.commanded_goal) as f64;
-    }
-    let n = config.eval.episodes as f64;
-    if success / n >= config.run.success_threshold as f64 {
+    let EpisodeScore { success, distance } = worker.evaluate(config.eval.episodes);
+    if success >= config.run.success_threshold as f64 {
         // The weights that solved, before the learner moves on from them (its own checkpoint
         // is its latest weights, and on a deterministic start a greedy policy's success can
         // come and go within a few hundred updates).
         worker.save_policy_checkpoint(&crate::run_dir::solved_policy_path(run_dir))?;
     }
-    rt.set(keys::EVAL_SUCCESS, success / n);
-    rt.set(keys::EVAL_DISTANCE, distance / n);
+    rt.set(keys::EVAL_SUCCESS, success);
+    rt.set(keys::EVAL_DISTANCE, distance);
     tracing::info!(
         episodes = worker.episodes,
-        success = success / n,
-        distance = distance / n,
+        success,
+        distance,
         frontier_goal_distance = worker.frontier_goal_distance(),
         best_explored_distance = worker.best_explored_distance(),
         go_end_distance = worker.go_end_distance(),
