@@ -59,10 +59,12 @@ impl Learner {
     }
 
     /// Training trajectories enter the replay buffer; evaluation ones are not training data.
-    pub fn on_trajectory(&mut self, trajectory: &Trajectory) {
+    /// By value: the caller's copy (out of shared memory, or the lockstep rollout's) is the
+    /// one the buffer keeps.
+    pub fn on_trajectory(&mut self, trajectory: Trajectory) {
         self.trajectories_received += 1;
         if trajectory.kind != EpisodeKind::Eval {
-            self.buffer.push(trajectory.clone());
+            self.buffer.push(trajectory);
         }
     }
 

@@ -97,8 +97,9 @@ impl SelectorActor {
         })
     }
 
-    /// Keeps the most recent training trajectories to draw query states from.
-    pub fn on_trajectory(&mut self, trajectory: &Trajectory) {
+    /// Keeps the most recent training trajectories to draw query states from (by value: the
+    /// caller's copy is the one kept).
+    pub fn on_trajectory(&mut self, trajectory: Trajectory) {
         if trajectory.kind == EpisodeKind::Eval || trajectory.is_empty() {
             return;
         }
@@ -106,7 +107,7 @@ impl SelectorActor {
         if self.recent.len() >= self.from_last_trajectories {
             self.recent.pop_front();
         }
-        self.recent.push_back(trajectory.clone());
+        self.recent.push_back(trajectory);
     }
 
     /// Up to `n` new queries, each a pair of states drawn independently from the last
@@ -255,7 +256,7 @@ mod tests {
         t.kind = EpisodeKind::Explore;
         t.states.extend_from_slice(&[0.0, 0.0, 0.1, 0.1, 0.2, 0.2]);
         t.actions.extend_from_slice(&[1.0, 1.0]);
-        a.on_trajectory(&t);
+        a.on_trajectory(t);
         a
     }
 

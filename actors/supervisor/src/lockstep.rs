@@ -148,8 +148,8 @@ pub fn run_lockstep(
             TimestepAccounting::Horizon => r.horizon as u64,
         };
         episodes += 1;
-        learner.on_trajectory(&trajectory);
-        selector.on_trajectory(&trajectory);
+        selector.on_trajectory(trajectory.clone());
+        learner.on_trajectory(trajectory);
 
         // 2. GCSL updates on relabelled replay; the rollout acts with the new policy.
         if episode >= r.random_episodes as u64 {

@@ -143,7 +143,7 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
                 rt.add("policy_lag_trajectories", 1);
                 rt.set("policy_lag", lag as f64);
             }
-            learner.on_trajectory(&t);
+            learner.on_trajectory(t);
             rt.add("trajectories", 1);
         }
         let chunk = if free_running {
@@ -176,7 +176,7 @@ pub fn run_learner(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) ->
     }
     // Producers stopped first: whatever is still queued is the last of the run.
     while let Some(view) = trajectories.receive()? {
-        learner.on_trajectory(&view.to_owned());
+        learner.on_trajectory(view.to_owned());
         rt.add("trajectories", 1);
     }
     learner.save_checkpoint(&checkpoint)?;
@@ -414,7 +414,7 @@ pub fn run_selector(config: &RunConfig, run_dir: &Path, rt: &mut ActorRuntime) -
             if t.kind != EpisodeKind::Eval {
                 explore_episodes += 1;
             }
-            selector.on_trajectory(&t);
+            selector.on_trajectory(t);
             rt.add("trajectories", 1);
         }
         while let Some(label) = label_in.receive()? {
