@@ -6,7 +6,10 @@ use std::path::Path;
 
 fn config(name: &str, overrides: &[&str]) -> RunConfig {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../configs/{name}.toml"));
-    let mut all = vec!["learner.hidden=[32]".to_string(), "selector.hidden=[32]".to_string()];
+    let mut all = vec![
+        "learner.hidden=[32]".to_string(),
+        "selector.hidden=[32]".to_string(),
+    ];
     all.extend(overrides.iter().map(|s| s.to_string()));
     RunConfig::load(&path, &all).unwrap()
 }
@@ -40,15 +43,25 @@ fn go_phases(config: &RunConfig, episodes: usize) -> Vec<(usize, usize, Option<u
 fn with_explore_at_goal_the_go_phase_ends_at_the_first_state_at_the_commanded_goal() {
     let config = config(
         "four_rooms",
-        &["rollout.explore_at_goal=true", "rollout.remove_redundant_steps=false"],
+        &[
+            "rollout.explore_at_goal=true",
+            "rollout.remove_redundant_steps=false",
+        ],
     );
     let phases = go_phases(&config, 300);
     let mut early = 0;
     for (episode, &(go, allowed, at_goal)) in phases.iter().enumerate() {
-        assert!(go <= allowed, "episode {episode}: {go} go steps of {allowed}");
+        assert!(
+            go <= allowed,
+            "episode {episode}: {go} go steps of {allowed}"
+        );
         if go < allowed {
             early += 1;
-            assert_eq!(at_goal, Some(go), "episode {episode} ended its go phase early off the goal");
+            assert_eq!(
+                at_goal,
+                Some(go),
+                "episode {episode} ended its go phase early off the goal"
+            );
         } else {
             assert!(
                 at_goal.is_none() || at_goal == Some(go),
@@ -56,7 +69,11 @@ fn with_explore_at_goal_the_go_phase_ends_at_the_first_state_at_the_commanded_go
             );
         }
     }
-    assert!(early > 0, "no go phase of {} reached its goal early", phases.len());
+    assert!(
+        early > 0,
+        "no go phase of {} reached its goal early",
+        phases.len()
+    );
 }
 
 #[test]
@@ -65,7 +82,9 @@ fn without_explore_at_goal_the_go_phase_acts_on_at_the_goal() {
     let phases = go_phases(&config, 300);
     assert!(phases.iter().all(|&(go, allowed, _)| go == allowed));
     assert!(
-        phases.iter().any(|&(go, _, at_goal)| at_goal.is_some_and(|i| i < go)),
+        phases
+            .iter()
+            .any(|&(go, _, at_goal)| at_goal.is_some_and(|i| i < go)),
         "no episode passed its commanded goal before the end of its go phase"
     );
 }

@@ -40,6 +40,81 @@ pub struct ReplayInspection {
     pub followed: Vec<usize>,
     /// The state closest to the task's goal by the oracle: distance, episode and step.
     pub closest: (f32, u64, usize),
+    /// How the saved goal selector would choose frontier goals from the newest trajectories
+    /// (HUGE runs with a selector checkpoint; `None` otherwise).
+    pub frontier: Option<FrontierSelection>,
+}
+
+/// The frontier-goal draw of a rollout worker, replayed with the run's saved selector over
+/// the candidates it would have now: the last `candidate_last_steps` states of the newest
+/// `candidate_last_trajectories` trajectories. Per number of the task's sub-tasks a
+/// candidate solves: how many there are, their mean selector score, and how often the
+/// worker's draw (`goal_candidates` candidates, then softmax(f / temperature)) picks one,
+/// at the run's temperature and at the paper's 1. It says whether a stalled frontier lacks
+/// good candidates or does not prefer them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrontierSelection {
+    pub trajectories: usize,
+    pub temperature: f32,
+    pub candidates: Vec<usize>,
+    pub mean_score: Vec<f32>,
+    pub chosen: Vec<f64>,
+    pub chosen_at_1: Vec<f64>,
+}
+
+/// Draws made to estimate how often each level is chosen.
+const SELECTION_DRAWS: usize = 4000;
+
+/// `pool[i]`: the candidate states of trajectory `i` as (sub-tasks solved, selector score).
+/// Replays the worker's draw `SELECTION_DRAWS` times with a fixed seed.
+pub fn frontier_selection(
+    pool: &[Vec<(usize, f32)>],
+    num_subtasks: usize,
+    goal_candidates: usize,
+    temperature: f32,
+) -> FrontierSelection {
+    use rand::{Rng, SeedableRng};
+    let levels = num_subtasks + 1;
+    let mut candidates = vec![0; levels];
+    let mut score_sum = vec![0.0f64; levels];
+    for &(level, score) in pool.iter().flatten() {
+        candidates[level] += 1;
+        score_sum[level] += score as f64;
+    }
+    let mean_score = (0..levels)
+        .map(|k| (score_sum[k] / candidates[k] as f64) as f32)
+        .collect();
+    let pool: Vec<&Vec<(usize, f32)>> = pool.iter().filter(|t| !t.is_empty()).collect();
+    let chosen_at = |temperature: f32| -> Vec<f64> {
+        let mut chosen = vec![0.0; levels];
+        if pool.is_empty() {
+            return chosen;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let (mut drawn, mut scores) = (Vec::new(), Vec::new());
+        for _ in 0..SELECTION_DRAWS {
+            drawn.clear();
+            scores.clear();
+            // As the rollout worker draws: a trajectory, then one of its candidate states.
+            for _ in 0..goal_candidates {
+                let t = pool[rng.gen_range(0..pool.len())];
+                let c = t[rng.gen_range(0..t.len())];
+                drawn.push(c.0);
+                scores.push(c.1);
+            }
+            let i = huge_learn::policy::sample_softmax_t(&scores, temperature, &mut rng);
+            chosen[drawn[i]] += 1.0 / SELECTION_DRAWS as f64;
+        }
+        chosen
+    };
+    FrontierSelection {
+        trajectories: pool.len(),
+        temperature,
+        candidates,
+        mean_score,
+        chosen: chosen_at(temperature),
+        chosen_at_1: chosen_at(1.0),
+    }
 }
 
 /// Reads `RUN_DIR/config.toml` and `RUN_DIR/checkpoints/replay.safetensors` and inspects
@@ -65,7 +140,57 @@ pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
     )
     .with_context(|| format!("inspecting {}", run_dir.display()))?;
     let trajectories: Vec<&Trajectory> = buffer.iter().collect();
-    Ok(inspect(env.as_ref(), &trajectories))
+    let mut report = inspect(env.as_ref(), &trajectories);
+    let selector = run_dir.join("checkpoints").join("selector.safetensors");
+    if config.run.algorithm == huge_config::Algorithm::Huge && selector.exists() {
+        let mut net = huge_learn::selector::GoalSelector::new(
+            spec.obs_dim,
+            spec.goal_dim(),
+            &huge_learn::net::NetConfig {
+                hidden: config.selector.hidden.clone(),
+                fourier: config.selector.fourier,
+            },
+        );
+        huge_learn::weights::load_checkpoint(&mut net.vs, &selector)?;
+        let r = &config.rollout;
+        let n = spec.num_subtasks;
+        let newest = &trajectories[trajectories
+            .len()
+            .saturating_sub(r.candidate_last_trajectories)..];
+        let (mut states, mut scores) = (Vec::new(), Vec::new());
+        let pool = newest
+            .iter()
+            .map(|t| {
+                let first = (t.len() + 1).saturating_sub(r.candidate_last_steps);
+                states.clear();
+                for step in first..=t.len() {
+                    states.extend_from_slice(t.state(step));
+                }
+                net.score_into(&states, env.final_goal(), &mut scores);
+                states
+                    .chunks(spec.obs_dim)
+                    .zip(&scores)
+                    .map(|(s, &f)| (solved_subtasks(env.as_ref(), s), f))
+                    .collect()
+            })
+            .collect::<Vec<_>>();
+        report.frontier = Some(frontier_selection(
+            &pool,
+            n,
+            r.goal_candidates,
+            r.temperature,
+        ));
+    }
+    Ok(report)
+}
+
+/// How many of the task's sub-tasks a state solves.
+fn solved_subtasks(env: &dyn Env, state: &[f32]) -> usize {
+    let n = env.spec().num_subtasks;
+    ((env.success(state, env.final_goal()) * n as f32)
+        .round()
+        .max(0.0) as usize)
+        .min(n)
 }
 
 /// Inspects trajectories of `env` (oldest first).
@@ -73,9 +198,7 @@ pub fn inspect(env: &dyn Env, trajectories: &[&Trajectory]) -> ReplayInspection 
     let spec = env.spec();
     let n = spec.num_subtasks;
     let final_goal = env.final_goal();
-    let solved = |state: &[f32]| -> usize {
-        ((env.success(state, final_goal) * n as f32).round().max(0.0) as usize).min(n)
-    };
+    let solved = |state: &[f32]| solved_subtasks(env, state);
     let mut report = ReplayInspection {
         env: spec.name,
         trajectories: trajectories.len(),
@@ -89,6 +212,7 @@ pub fn inspect(env: &dyn Env, trajectories: &[&Trajectory]) -> ReplayInspection 
         commanded_unknown: 0,
         followed: vec![0; n + 1],
         closest: (f32::INFINITY, 0, 0),
+        frontier: None,
     };
     // A goal's sub-tasks can only be counted with the whole state it was taken from (success
     // may read more than goal space: a block's height in the stack). Frontier goals are
@@ -178,6 +302,39 @@ impl fmt::Display for ReplayInspection {
             f,
             "\nclosest to the task's goal: oracle distance {d:.4} (episode {episode}, step {step})"
         )?;
+        if let Some(sel) = &self.frontier {
+            writeln!(
+                f,
+                "\nfrontier goals the saved selector would choose from the newest {} trajectories",
+                sel.trajectories
+            )?;
+            write!(f, "{:<42}", "  candidate states")?;
+            for c in &sel.candidates {
+                write!(f, " {c:>6}")?;
+            }
+            write!(f, "\n{:<42}", "  mean selector score")?;
+            for m in &sel.mean_score {
+                if m.is_nan() {
+                    write!(f, " {:>6}", "-")?;
+                } else {
+                    write!(f, " {m:>6.1}")?;
+                }
+            }
+            let mut rows = vec![(
+                format!("  chosen, temperature {}", sel.temperature),
+                &sel.chosen,
+            )];
+            if sel.temperature != 1.0 {
+                rows.push(("  chosen, temperature 1".to_string(), &sel.chosen_at_1));
+            }
+            for (what, chosen) in rows {
+                write!(f, "\n{what:<42}")?;
+                for c in chosen {
+                    write!(f, " {c:>6.3}")?;
+                }
+            }
+            writeln!(f)?;
+        }
         Ok(())
     }
 }
@@ -288,5 +445,47 @@ mod tests {
             ["1", "0", "1", "0"],
             "{text}"
         );
+    }
+
+    #[test]
+    fn frontier_selection_replays_the_workers_draw_at_the_runs_temperature_and_at_1() {
+        // Two trajectories: one with a state solving nothing (score 0) and one solving a
+        // sub-task (score 1); the other with one state solving nothing. A draw picks a
+        // trajectory, then a state: a candidate solves a sub-task with probability 1/4.
+        let pool = vec![vec![(0, 0.0), (1, 1.0)], vec![(0, 0.0)]];
+        let sel = frontier_selection(&pool, 2, 100, 0.05);
+        assert_eq!(sel.trajectories, 2);
+        assert_eq!(sel.candidates, vec![2, 1, 0]);
+        assert_eq!(sel.mean_score[..2], [0.0, 1.0]);
+        assert!(sel.mean_score[2].is_nan());
+        for chosen in [&sel.chosen, &sel.chosen_at_1] {
+            assert!(
+                (chosen.iter().sum::<f64>() - 1.0).abs() < 1e-9,
+                "{chosen:?}"
+            );
+            assert_eq!(chosen[2], 0.0);
+        }
+        // Sharp: whenever one of the ~25 drawn candidates solves a sub-task, it is chosen.
+        assert!(sel.chosen[1] > 0.99, "{:?}", sel.chosen);
+        // At temperature 1: about 25 e / (25 e + 75) = 0.475.
+        assert!(
+            (sel.chosen_at_1[1] - 0.475).abs() < 0.03,
+            "{:?}",
+            sel.chosen_at_1
+        );
+
+        let mut report = inspect(&Kitchen::new(KitchenParams::default()).unwrap(), &[]);
+        report.frontier = Some(sel);
+        let text = report.to_string();
+        let row = |prefix: &str| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(prefix))
+                .unwrap_or_else(|| panic!("no row {prefix:?} in {text}"))
+                .split_whitespace()
+                .count()
+        };
+        assert_eq!(row("  candidate states"), 3);
+        assert_eq!(row("  chosen, temperature 0.05"), 3);
+        assert_eq!(row("  chosen, temperature 1"), 3);
     }
 }
