@@ -18,7 +18,11 @@ fn config(name: &str, overrides: &[&str]) -> RunConfig {
 /// many go-phase steps it took, how many it was allowed, and the first state index (if any)
 /// at the commanded goal among the go phase's states before its last.
 fn go_phases(config: &RunConfig, episodes: usize) -> Vec<(usize, usize, Option<usize>)> {
+    // The untrained policy's weights decide which goals it reaches: seed them, and hold the
+    // guard so that the other test's networks cannot draw from libtorch's generator between.
+    let guard = huge_learn::init_torch(3, 1);
     let mut worker = RolloutWorker::new(0, config, 3);
+    drop(guard);
     let r = &config.rollout;
     let settings = RolloutSettings::from_config(config);
     for _ in 0..r.random_episodes {
