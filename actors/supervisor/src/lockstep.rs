@@ -12,7 +12,7 @@
 //! The roles exchange the same messages they exchange between processes, so the algorithm
 //! code is one and the same in both drivers. For a given seed the run is deterministic.
 
-use crate::run_dir::{solved_policy_path, RunDir};
+use crate::run_dir::RunDir;
 use anyhow::{Context, Result};
 use huge_config::{Algorithm, RunConfig, TimestepAccounting};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
@@ -104,11 +104,8 @@ pub fn run_lockstep(
                         episodes: u64,
                         labels: u64|
      -> Result<MetricsRow> {
-        let score = rollout.evaluate(config.eval.episodes);
+        let score = crate::roles::evaluate_keeping_solved(rollout, &config, &run_dir.path)?;
         let (success, distance) = (score.success as f32, score.distance as f32);
-        if success >= config.run.success_threshold {
-            rollout.save_policy_checkpoint(&solved_policy_path(&run_dir.path))?;
-        }
         let row = MetricsRow {
             timesteps,
             episodes,

@@ -314,19 +314,30 @@ pub fn run_rollout(
     rt.beat_now()
 }
 
+/// The run's evaluation (`eval.episodes` greedy episodes); weights that reach
+/// `run.success_threshold` are saved as the run's solved policy, before the learner moves on
+/// from them (its own checkpoint is its latest weights, and on a deterministic start a greedy
+/// policy's success can come and go within a few hundred updates). Lockstep and the rollout
+/// role both evaluate through it.
+pub(crate) fn evaluate_keeping_solved(
+    worker: &mut RolloutWorker,
+    config: &RunConfig,
+    run_dir: &Path,
+) -> Result<EpisodeScore> {
+    let score = worker.evaluate(config.eval.episodes);
+    if score.success >= config.run.success_threshold as f64 {
+        worker.save_policy_checkpoint(&crate::run_dir::solved_policy_path(run_dir))?;
+    }
+    Ok(score)
+}
+
 fn evaluate(
     worker: &mut RolloutWorker,
     config: &RunConfig,
     run_dir: &Path,
     rt: &mut ActorRuntime,
 ) -> Result<()> {
-    let EpisodeScore { success, distance } = worker.evaluate(config.eval.episodes);
-    if success >= config.run.success_threshold as f64 {
-        // The weights that solved, before the learner moves on from them (its own checkpoint
-        // is its latest weights, and on a deterministic start a greedy policy's success can
-        // come and go within a few hundred updates).
-        worker.save_policy_checkpoint(&crate::run_dir::solved_policy_path(run_dir))?;
-    }
+    let EpisodeScore { success, distance } = evaluate_keeping_solved(worker, config, run_dir)?;
     rt.set(keys::EVAL_SUCCESS, success);
     rt.set(keys::EVAL_DISTANCE, distance);
     tracing::info!(
