@@ -200,7 +200,10 @@ pick_place_params! {
     objects: Vec<PickPlaceObject>,
     /// The end effector's start (the original's `ee_init_pos`).
     ee_start: [f32; 2],
-    /// The end-effector part of the final goal (the original: the first-stacked object's goal).
+    /// The end-effector part of the final goal. Stacking: the stack's goal (the original's
+    /// first-stacked object's goal). Bandu: the hand's start, a bare spot, so that the finished
+    /// castle with the hand there is a state the hand can reach (a pick over bare table after
+    /// the last place) and stay in; over the castle it could only end by placing (RESULTS.md).
     goal_ee: [f32; 2],
     /// The action box: actions are clipped to `[action_low, action_high]`.
     action_low: [f32; 2],
@@ -280,6 +283,7 @@ impl StackingParams {
     /// pillars): here pillars 5 cm wide and 7.5 cm tall, a 5 x 15 x 5 cm block along y, a star
     /// 5 cm across and 5 cm tall.
     pub fn bandu() -> Self {
+        let stacking = StackingParams::stacking();
         let pillar_half = [0.025, 0.025, 0.0375];
         let block_top = 2.0 * pillar_half[2] + 0.05;
         StackingParams {
@@ -317,8 +321,8 @@ impl StackingParams {
                     rgb: YELLOW,
                 },
             ],
-            goal_ee: [0.57, 0.2],
-            ..StackingParams::stacking()
+            goal_ee: stacking.ee_start,
+            ..stacking
         }
     }
 }

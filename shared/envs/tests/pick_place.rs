@@ -632,7 +632,8 @@ fn the_bandu_spec_has_four_objects_and_the_castle_as_goal() {
     assert_eq!(spec.goal_range, 0..11);
     assert_eq!(spec.num_subtasks, 4);
     let g = env.final_goal();
-    assert_eq!(&g[..3], &[0.57, 0.2, 0.0]);
+    // The hand's part is its start, a bare spot (see the next test).
+    assert_eq!(&g[..3], &[0.4831041, 0.029937638, 0.0]);
     for (i, goal) in BANDU_GOALS.iter().enumerate() {
         assert_eq!(&g[3 + 2 * i..5 + 2 * i], goal);
     }
@@ -761,6 +762,34 @@ fn the_bandu_castle_can_be_built_and_stands() {
         assert!((z(&obs, 4, i) - want).abs() < 3e-3, "object {i}: {obs:?}");
     }
     assert!(env.max_penetration() < 2e-3, "{}", env.max_penetration());
+}
+
+/// Regression: the task's goal had the hand over the castle (at the cylinder's goal), where it
+/// can only end up by placing something, so a policy conditioned on it kept picking and
+/// placing after the castle stood (docs/RESULTS.md, Bandu). The goal must be a state the hand
+/// can reach and stay in.
+#[test]
+fn the_bandu_task_goal_can_be_reached_after_the_castle_and_held() {
+    let mut env = bandu();
+    let s0 = reset(&mut env, 0);
+    let g = env.final_goal().to_vec();
+    for (i, goal) in BANDU_GOALS.into_iter().enumerate() {
+        move_object(&mut env, xy(&s0, i), goal);
+    }
+    let hand = [g[0], g[1]];
+    for step in 0..3 {
+        let obs = act(&mut env, hand);
+        assert_eq!(
+            obs[2], 0.0,
+            "step {step}: the pick at the goal's hand took something"
+        );
+        assert!(env.reached(&obs, &g), "step {step}: {obs:?}");
+        assert_eq!(env.success(&obs, &g), 1.0, "step {step}: {obs:?}");
+    }
+    // Over the castle a pick takes a piece of it: no state with the hand there holds still.
+    let obs = act(&mut env, BANDU_GOALS[0]);
+    assert_eq!(obs[2], 1.0, "{obs:?}");
+    assert!(env.success(&obs, &g) < 1.0, "{obs:?}");
 }
 
 #[test]
