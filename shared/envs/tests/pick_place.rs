@@ -632,7 +632,8 @@ fn the_bandu_spec_has_four_objects_and_the_castle_as_goal() {
     assert_eq!(spec.goal_range, 0..11);
     assert_eq!(spec.num_subtasks, 4);
     let g = env.final_goal();
-    // The hand's part is its start, a bare spot (see the next test).
+    // The hand's part is its start, a bare spot
+    // (the_bandu_task_goal_can_be_reached_after_the_castle_and_held).
     assert_eq!(&g[..3], &[0.4831041, 0.029937638, 0.0]);
     for (i, goal) in BANDU_GOALS.iter().enumerate() {
         assert_eq!(&g[3 + 2 * i..5 + 2 * i], goal);
