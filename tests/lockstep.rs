@@ -293,3 +293,46 @@ fn every_shipped_config_checks_and_runs_a_few_episodes() {
         ]
     );
 }
+
+/// The held rows: a short seeded lockstep run's metrics.csv without its wall-clock column.
+/// A change that alters the algorithm on purpose regenerates them in a commit of its own
+/// (`HUGE_BLESS=1 cargo test --release --test lockstep held`) and says why.
+const HELD_ROWS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/lockstep-four-rooms-s0.csv"
+);
+
+#[test]
+fn a_short_seeded_lockstep_run_gives_the_held_metrics_rows() {
+    let overrides = [
+        "learner.hidden=[32, 32]",
+        "selector.hidden=[32, 32]",
+        "selector.steps_per_round=20",
+        "learner.updates_per_episode=10",
+        "run.timesteps=12000",
+        "run.stop_on_success=false",
+        "eval.every_episodes=25",
+        "eval.episodes=2",
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("held")).unwrap();
+    run_lockstep(
+        &config(&overrides),
+        0,
+        &run_dir,
+        &AtomicBool::new(false),
+        &mut Silent,
+    )
+    .unwrap();
+    let csv = std::fs::read_to_string(run_dir.path.join("metrics.csv")).unwrap();
+    let without_wall: String = csv
+        .lines()
+        .map(|l| l.rsplit_once(',').map_or(l, |(rest, _wall)| rest).to_owned() + "\n")
+        .collect();
+    if std::env::var_os("HUGE_BLESS").is_some() {
+        std::fs::write(HELD_ROWS, &without_wall).unwrap();
+    }
+    let held = std::fs::read_to_string(HELD_ROWS).expect("the held rows (HUGE_BLESS=1 writes them)");
+    assert!(held.lines().count() > 10, "a few hundred episodes: {held}");
+    assert_eq!(without_wall, held, "the algorithm's results changed");
+}
