@@ -21,7 +21,8 @@
 
 mod common;
 
-use huge_supervisor::status::{process_memory, read_actor_statuses, ActorStatus};
+use huge_runtime::status::{process_memory, read_actor_statuses};
+use huge_runtime::{ActorStatus, RunDir};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -153,8 +154,9 @@ fn shm_bytes(dir: &Path) -> (u64, u64) {
         })
 }
 
+/// A number of a status by its name in the file (0 when absent or null).
 fn counter(s: &ActorStatus, key: &str) -> u64 {
-    s.counters.get(key).copied().unwrap_or(0)
+    serde_json::to_value(s).unwrap()[key].as_u64().unwrap_or(0)
 }
 
 fn mib(bytes: f64) -> String {
@@ -185,7 +187,7 @@ fn rate_run(
     let actors = 3 + setting.workers;
     let up = Instant::now();
     loop {
-        let s = read_actor_statuses(&dir);
+        let s = read_actor_statuses(&RunDir::at(&dir));
         let stepping = s
             .iter()
             .filter(|(n, st)| n.starts_with("rollout") && counter(st, "env_steps") > 0)
@@ -205,27 +207,30 @@ fn rate_run(
         std::thread::sleep(Duration::from_millis(200));
     }
     std::thread::sleep(warmup);
-    let before = read_actor_statuses(&dir);
+    let before = read_actor_statuses(&RunDir::at(&dir));
     let t0 = Instant::now();
     let mut max_lag = 0.0f64;
     let mut shm = (0, 0);
     let mut supervisor_hwm = 0;
     while t0.elapsed() < measure {
         std::thread::sleep(Duration::from_millis(500));
-        let now = read_actor_statuses(&dir);
-        if let Some(lag) = now.get("learner").and_then(|s| s.values.get("policy_lag")) {
-            max_lag = max_lag.max(*lag);
+        let now = read_actor_statuses(&RunDir::at(&dir));
+        if let Some(lag) = now
+            .get("learner")
+            .and_then(|s| s.learner().map(|l| l.policy_lag))
+        {
+            max_lag = max_lag.max(lag as f64);
         }
         let (len, blocks) = shm_bytes(&dir);
         shm = (shm.0.max(len), shm.1.max(blocks));
-        if let Some((hwm, _)) = process_memory(supervisor_pid) {
-            supervisor_hwm = supervisor_hwm.max(hwm);
+        if let Some(memory) = process_memory(supervisor_pid) {
+            supervisor_hwm = supervisor_hwm.max(memory.peak_bytes);
         }
     }
-    let after = read_actor_statuses(&dir);
+    let after = read_actor_statuses(&RunDir::at(&dir));
     let dt = |name: &str| {
         let (a, b) = (before.get(name)?, after.get(name)?);
-        Some((a, b, b.heartbeat_unix - a.heartbeat_unix))
+        Some((a, b, b.header.heartbeat_unix - a.header.heartbeat_unix))
     };
     let rate_of = |name: &str, key: &str| {
         dt(name).map_or(0.0, |(a, b, dt)| {
@@ -243,7 +248,7 @@ fn rate_run(
     });
     let mut memory: BTreeMap<String, f64> = after
         .iter()
-        .filter_map(|(n, s)| Some((n.clone(), *s.values.get("vm_hwm_bytes")?)))
+        .filter_map(|(n, s)| Some((n.clone(), s.header.memory?.peak_bytes as f64)))
         .collect();
     memory.insert("supervisor".into(), supervisor_hwm as f64);
     let total: f64 = memory.values().sum();

@@ -26,7 +26,7 @@ mod common;
 
 use criterion::{criterion_group, BenchmarkId, Criterion, Throughput};
 use huge_ipc::{RunId, RunNode, Waiter, WakeSource};
-use huge_protocol::{Answer, EpisodeKind, Label, Model, Trajectory};
+use huge_protocol::{Answer, EpisodeKind, Label, Model, Query, Trajectory};
 use serde::{Deserialize, Serialize};
 use std::io::{Read, Write};
 use std::os::unix::net::UnixStream;
@@ -173,7 +173,7 @@ impl Link for Iceoryx2 {
     fn answer(&mut self) -> u64 {
         loop {
             if let Some(label) = self.labels.receive().unwrap() {
-                return label.query_id;
+                return label.query.id;
             }
             self.waiter
                 .wait(&[&self.labels as &dyn WakeSource], Duration::from_secs(5))
@@ -220,10 +220,17 @@ fn bench_iceoryx2(c: &mut Criterion, name: &str, floats: usize, weights: bool) {
             }
             if let Some(ns) = answer {
                 labels
-                    .publish(&Label {
-                        query_id: ns,
-                        answer: Answer::Left,
-                    })
+                    .publish(&Label::new(
+                        Query {
+                            id: ns,
+                            goal: Vec::new(),
+                            left: Vec::new(),
+                            right: Vec::new(),
+                            policy_version: 0,
+                            selector_version: 0,
+                        },
+                        Answer::Left,
+                    ))
                     .unwrap();
             }
         }

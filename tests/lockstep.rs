@@ -2,8 +2,9 @@
 
 use huge_config::RunConfig;
 use huge_report::read_metrics;
+use huge_runtime::RunDir;
 use huge_supervisor::lockstep::Silent;
-use huge_supervisor::{run_lockstep, RunDir};
+use huge_supervisor::run_lockstep;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
@@ -116,7 +117,7 @@ fn a_short_run_learns_to_reach_a_goal_in_the_start_room_within_a_minute() {
         run_dir
             .path
             .join("checkpoints")
-            .join(huge_supervisor::run_dir::SOLVED_POLICY)
+            .join(huge_runtime::run_dir::SOLVED_POLICY)
             .is_file(),
         "the solving evaluation's policy was not saved"
     );
@@ -155,7 +156,7 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
     // weights (the checkpoint is written after it), the same start (no start noise).
     let last = rows.last().unwrap();
     let frames = dir.path().join("frames");
-    let options = huge_supervisor::evaluate::EvalOptions {
+    let options = huge::evaluate::EvalOptions {
         solved: false,
         overrides: &[],
         episodes: 3,
@@ -163,7 +164,7 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
         seed: 9,
         frames: Some((&frames, 1)),
     };
-    let e = huge_supervisor::evaluate::evaluate_run(p, &options).unwrap();
+    let e = huge::evaluate::evaluate_run(p, &options).unwrap();
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
     assert_eq!(e.success.len(), 3);
     assert!(
@@ -203,18 +204,6 @@ fn a_stop_request_ends_the_run_early_and_still_writes_the_summary() {
     assert!(outcome.interrupted);
     assert!(run_dir.path.join("summary.json").is_file());
     assert!(run_dir.checkpoint("policy").is_file());
-}
-
-#[test]
-fn an_existing_run_directory_is_never_overwritten() {
-    let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("precious.txt"), "keep").unwrap();
-    let err = RunDir::create(dir.path()).err().unwrap().to_string();
-    assert!(err.contains("already exists"), "{err}");
-    assert_eq!(
-        std::fs::read_to_string(dir.path().join("precious.txt")).unwrap(),
-        "keep"
-    );
 }
 
 #[test]
@@ -327,12 +316,18 @@ fn a_short_seeded_lockstep_run_gives_the_held_metrics_rows() {
     let csv = std::fs::read_to_string(run_dir.path.join("metrics.csv")).unwrap();
     let without_wall: String = csv
         .lines()
-        .map(|l| l.rsplit_once(',').map_or(l, |(rest, _wall)| rest).to_owned() + "\n")
+        .map(|l| {
+            l.rsplit_once(',')
+                .map_or(l, |(rest, _wall)| rest)
+                .to_owned()
+                + "\n"
+        })
         .collect();
     if std::env::var_os("HUGE_BLESS").is_some() {
         std::fs::write(HELD_ROWS, &without_wall).unwrap();
     }
-    let held = std::fs::read_to_string(HELD_ROWS).expect("the held rows (HUGE_BLESS=1 writes them)");
+    let held =
+        std::fs::read_to_string(HELD_ROWS).expect("the held rows (HUGE_BLESS=1 writes them)");
     assert!(held.lines().count() > 10, "a few hundred episodes: {held}");
     assert_eq!(without_wall, held, "the algorithm's results changed");
 }

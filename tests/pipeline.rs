@@ -5,7 +5,8 @@
 mod common;
 
 use common::*;
-use huge_supervisor::status::{read_actor_statuses, read_json, SupervisorStatus};
+use huge_runtime::status::read_actor_statuses;
+use huge_runtime::{RunDir, SupervisorStatus};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -22,11 +23,11 @@ fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behi
     assert!(ok, "{out}");
     let s = summary(&dir);
     assert!(s["to_success"].is_object(), "not solved: {s}");
-    let sup: SupervisorStatus = read_json(&dir.join("status/supervisor.json")).unwrap();
+    let sup: SupervisorStatus = SupervisorStatus::read(&RunDir::at(&dir)).unwrap();
     assert!(sup.actors.iter().all(|a| a.state == "done"), "{sup:?}");
     // The worker saved the weights that solved (the learner's own checkpoint has moved on);
     // evaluated greedily from the same start, they solve again.
-    let solved_policy_greedily = huge_supervisor::evaluate::EvalOptions {
+    let solved_policy_greedily = huge::evaluate::EvalOptions {
         solved: true,
         overrides: &[],
         episodes: 5,
@@ -34,7 +35,7 @@ fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behi
         seed: 0,
         frames: None,
     };
-    let e = huge_supervisor::evaluate::evaluate_run(&dir, &solved_policy_greedily).unwrap();
+    let e = huge::evaluate::evaluate_run(&dir, &solved_policy_greedily).unwrap();
     let mean = e.success.iter().sum::<f32>() / e.success.len() as f32;
     assert!(
         mean >= e.success_threshold,
@@ -103,7 +104,7 @@ fn a_worker_that_waits_for_the_learner_evaluates_once_per_evaluation_point() {
     // Regression: rollout worker 0 checked "is this an evaluation episode?" at the top of its
     // loop, and a worker waiting for the learner comes back there with the same episode count,
     // so it evaluated again on every wake-up: repeated rows in metrics.csv (seen in pusher and
-    // web-labelled runs). Three updates per env step make the worker wait after most episodes.
+    // web-labelled runs). 200 updates per episode make the worker wait after most episodes.
     let (_t, dir) = tempdir();
     let (ok, out) = wait_with_timeout(
         start_run(
@@ -111,7 +112,7 @@ fn a_worker_that_waits_for_the_learner_evaluates_once_per_evaluation_point() {
             &[
                 "run.timesteps=4000",
                 "run.stop_on_success=false",
-                "pipeline.updates_per_step=3",
+                "learner.updates_per_episode=200",
             ],
         ),
         Duration::from_secs(120),
@@ -154,7 +155,7 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
                     && dir.join("checkpoints/replay.safetensors").exists()
             },
         );
-        let pid = status(&dir, victim).pid;
+        let pid = status(&dir, victim).header.pid;
         learner_version_at_kill = counter(&dir, "learner", "updates");
         kill9(pid);
         wait_on_run(
@@ -163,7 +164,7 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
             Duration::from_secs(30),
             &format!("{victim}'s restart"),
             || {
-                read_json::<SupervisorStatus>(&dir.join("status/supervisor.json")).is_ok_and(|s| {
+                SupervisorStatus::read(&RunDir::at(&dir)).is_ok_and(|s| {
                     s.actors
                         .iter()
                         .any(|a| a.name == victim && a.restarts >= 1 && a.pid != pid && a.pid != 0)
@@ -179,7 +180,7 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
             &format!("{victim}'s new incarnation to count itself"),
             || {
                 let s = status(&dir, victim);
-                s.pid != pid && s.counters.get("incarnation") == Some(&1)
+                s.header.pid != pid && s.header.incarnation == 1
             },
         );
     }
@@ -198,7 +199,7 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
         "the worker took the learner for restarted {resyncs} times after the kills"
     );
     assert!(
-        rollout.values["policy_version"] > learner_version_at_kill as f64,
+        field(&rollout, "policy_version").unwrap() > learner_version_at_kill as f64,
         "the worker never acted with the restarted learner's weights: {rollout:?} {learner:?}"
     );
     let episodes = counter(&dir, "rollout-0", "episodes");
@@ -207,14 +208,14 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
         "the budget went on stalls: {episodes} episodes in all, {after_kills} at the kills"
     );
     assert!(
-        learner.counters["trajectories"] + 10 >= episodes - after_kills,
+        field(&learner, "trajectories").unwrap() as u64 + 10 >= episodes - after_kills,
         "the restarted learner missed trajectories: {learner:?}, {episodes} episodes"
     );
     // Regression: a restarted learner began with an empty replay buffer; with the random
     // episodes gone, GCSL stayed stuck at the start for the rest of a 12,000-step run in 3 of
     // 6 runs (with the buffer restored: 0 of 6 alone, 1 of 7 in all).
     assert!(
-        learner.counters.get("restored_trajectories") >= Some(&10),
+        field(&learner, "restored_trajectories").unwrap() >= 10.0,
         "the restarted learner did not resume the replay buffer: {learner:?}"
     );
     // Every evaluation point once, across the worker's restart too. (Whether the task then
@@ -228,7 +229,7 @@ fn killing_a_rollout_worker_and_the_learner_mid_run_does_not_stop_the_run() {
     // The replay buffer the restarted learner saved reads back with the run's oracle: every
     // trajectory counted once in each table (a commanded goal whose state has left the
     // buffer, among the unknown), explore episodes among them.
-    let inspection = huge_supervisor::inspect::inspect_run(&dir).unwrap();
+    let inspection = huge::inspect::inspect_run(&dir).unwrap();
     let sum = |v: &[usize]| v.iter().sum::<usize>();
     assert!(
         inspection.trajectories >= 10 && inspection.kinds[1] >= 1,
@@ -266,9 +267,12 @@ fn killing_the_supervisor_leaves_no_actor_running() {
         &["run.timesteps=1000000", "run.stop_on_success=false"],
     );
     wait_until(Duration::from_secs(60), "all actors", || {
-        read_actor_statuses(&dir).len() >= 4
+        read_actor_statuses(&RunDir::at(&dir)).len() >= 4
     });
-    let pids: Vec<u32> = read_actor_statuses(&dir).values().map(|s| s.pid).collect();
+    let pids: Vec<u32> = read_actor_statuses(&RunDir::at(&dir))
+        .values()
+        .map(|s| s.header.pid)
+        .collect();
     kill9(child.id());
     child.wait().unwrap();
     wait_until(Duration::from_secs(5), "the actors to exit", || {
@@ -284,10 +288,13 @@ fn a_crashed_runs_shared_memory_is_removed_by_the_next_start() {
         &["run.timesteps=1000000", "run.stop_on_success=false"],
     );
     wait_until(Duration::from_secs(60), "all actors", || {
-        read_actor_statuses(&dir).len() >= 4
+        read_actor_statuses(&RunDir::at(&dir)).len() >= 4
     });
     // SIGKILL everything at once: nobody gets to clean up.
-    let pids: Vec<u32> = read_actor_statuses(&dir).values().map(|s| s.pid).collect();
+    let pids: Vec<u32> = read_actor_statuses(&RunDir::at(&dir))
+        .values()
+        .map(|s| s.header.pid)
+        .collect();
     kill9(child.id());
     pids.iter().for_each(|p| kill9(*p));
     child.wait().unwrap();
@@ -442,7 +449,7 @@ fn an_actor_that_stops_sending_heartbeats_is_restarted_as_hung() {
     wait_until(Duration::from_secs(60), "the labeller", || {
         dir.join("status/labeller.json").exists()
     });
-    let pid = status(&dir, "labeller").pid;
+    let pid = status(&dir, "labeller").header.pid;
     // SAFETY: kill(2) on an actor of the run this test started. A stopped process is alive
     // but silent: exactly a hang.
     unsafe {
@@ -452,7 +459,7 @@ fn an_actor_that_stops_sending_heartbeats_is_restarted_as_hung() {
         Duration::from_secs(30),
         "the hung labeller's restart",
         || {
-            read_json::<SupervisorStatus>(&dir.join("status/supervisor.json")).is_ok_and(|s| {
+            SupervisorStatus::read(&RunDir::at(&dir)).is_ok_and(|s| {
                 s.actors
                     .iter()
                     .any(|a| a.name == "labeller" && a.restarts >= 1 && a.pid != pid && a.pid != 0)

@@ -349,16 +349,21 @@ fn a_selector_killed_mid_run_comes_back_with_every_stored_label() {
     wait_until(Duration::from_secs(120), "40 labels", || {
         dir.join("status/selector.json").exists() && counter(&dir, "selector", "labels") >= 40
     });
-    let pid = status(&dir, "selector").pid;
+    let pid = status(&dir, "selector").header.pid;
     kill9(pid);
+    let stored_at_kill = stored_preferences(&dir);
+    // The new incarnation's first heartbeat comes before it reads the database.
     wait_until(Duration::from_secs(60), "the selector's restart", || {
         let s = status(&dir, "selector");
-        s.pid != pid && s.counters.get("incarnation").copied().unwrap_or(0) >= 1
+        s.header.pid != pid
+            && s.header.incarnation >= 1
+            && field(&s, "recovered_labels").is_some_and(|n| n > 0.0)
     });
     let recovered = counter(&dir, "selector", "recovered_labels");
     assert!(
-        recovered >= 40,
-        "the restarted selector took {recovered} labels from the database"
+        recovered as usize >= stored_at_kill && stored_at_kill >= 30,
+        "the restarted selector took {recovered} preferences from the database, \
+         which held {stored_at_kill} when the first one was killed"
     );
     // Labelling goes on with the new incarnation; then everyone stops.
     let more = counter(&dir, "selector", "labels") + 20;
@@ -373,17 +378,10 @@ fn a_selector_killed_mid_run_comes_back_with_every_stored_label() {
     wait_until(
         Duration::from_secs(40),
         "the selector to hold every stored label",
-        || {
-            status(&dir, "selector")
-                .values
-                .get("comparisons")
-                .copied()
-                .unwrap_or(0.0) as usize
-                >= stored
-        },
+        || counter(&dir, "selector", "comparisons") as usize >= stored,
     );
     stop_run(run, web);
-    let held = status(&dir, "selector").values["comparisons"] as usize;
+    let held = counter(&dir, "selector", "comparisons") as usize;
     assert_eq!(
         held, stored,
         "each stored preference is one comparison, none twice"

@@ -2,7 +2,8 @@
 //! real `huge` binary, wait with deadlines, read the actors' status files, kill on purpose.
 #![allow(dead_code)] // each test file uses its own part
 
-use huge_supervisor::status::{read_actor_statuses, ActorStatus};
+use huge_runtime::status::read_actor_statuses;
+use huge_runtime::{ActorStatus, RunDir};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -15,7 +16,7 @@ pub const SMALL: &[&str] = &[
     "learner.hidden=[64, 64]",
     "selector.hidden=[64, 64]",
     "selector.steps_per_round=50",
-    "pipeline.updates_per_step=0.7",
+    "learner.updates_per_episode=50",
     "pipeline.heartbeat_s=0.2",
     "pipeline.hung_after_s=20",
     "pipeline.grace_s=2",
@@ -166,13 +167,19 @@ pub fn run_diagnostics(dir: &Path) -> String {
 }
 
 pub fn status(dir: &Path, actor: &str) -> ActorStatus {
-    read_actor_statuses(dir)
+    read_actor_statuses(&RunDir::at(dir))
         .remove(actor)
         .unwrap_or_else(|| panic!("no status of {actor} in {}", dir.display()))
 }
 
+/// A number of an actor's status file by its name in the file (0 when absent or null).
 pub fn counter(dir: &Path, actor: &str, key: &str) -> u64 {
-    status(dir, actor).counters.get(key).copied().unwrap_or(0)
+    field(&status(dir, actor), key).map_or(0, |v| v as u64)
+}
+
+/// A field of a status by its name in the file.
+pub fn field(status: &ActorStatus, key: &str) -> Option<f64> {
+    serde_json::to_value(status).unwrap()[key].as_f64()
 }
 
 pub fn summary(dir: &Path) -> serde_json::Value {

@@ -3,6 +3,10 @@
 //! [`SyntheticLabeller`] is the paper's synthetic human: it compares oracle distances,
 //! optionally with Gaussian noise (paper Fig E.14) or only when they differ enough (Fig E.15).
 //! People answer the same [`Query`] through the web labeller.
+//!
+//! [`process`] is its process in a pipeline run, and a labeller a person attaches by hand.
+
+pub mod process;
 
 use huge_envs::Env;
 use huge_protocol::{Answer, Label, Query};
@@ -56,10 +60,7 @@ impl SyntheticLabeller {
             Answer::Right
         };
         self.answered += 1;
-        Label {
-            query_id: query.id,
-            answer,
-        }
+        Label::new(query.clone(), answer)
     }
 }
 
@@ -103,7 +104,7 @@ mod tests {
             l.answer(&query([0.3, -0.05], [0.3, 0.4])).answer,
             Answer::Right
         );
-        assert_eq!(l.answer(&query([0.3, 0.4], [0.3, 0.4])).query_id, 7);
+        assert_eq!(l.answer(&query([0.3, 0.4], [0.3, 0.4])).query.id, 7);
     }
 
     #[test]

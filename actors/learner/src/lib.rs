@@ -1,4 +1,8 @@
 //! The learner role: keeps the replay buffer, runs GCSL updates, publishes policy snapshots.
+//!
+//! [`process`] is its process in a pipeline run.
+
+pub mod process;
 
 use anyhow::Result;
 use huge_config::RunConfig;

@@ -16,10 +16,14 @@
 //!
 //! The worker holds inference copies of the policy and the selector; it never trains them, it
 //! loads the weight snapshots the learner and the selector trainer publish.
+//!
+//! [`process`] is its process in a pipeline run.
+
+pub mod process;
 
 use anyhow::Result;
-use huge_config::{Algorithm, RunConfig};
-use huge_envs::{Action, ActionSpace, Env, EnvSpec};
+use huge_config::{Algorithm, RunConfig, Schedule};
+use huge_envs::{Action, Env, EnvSpec};
 use huge_learn::net::NetConfig;
 use huge_learn::policy::{argmax, sample_softmax_t, ActionKind, Policy};
 use huge_learn::selector::GoalSelector;
@@ -37,6 +41,8 @@ const GO_END_DECAY: f32 = 0.95;
 pub struct RolloutSettings {
     pub algorithm: Algorithm,
     pub rollout: huge_config::RolloutConfig,
+    /// Random episodes, frontier growth and goal choice points.
+    pub schedule: Schedule,
 }
 
 impl RolloutSettings {
@@ -44,14 +50,8 @@ impl RolloutSettings {
         RolloutSettings {
             algorithm: config.run.algorithm,
             rollout: config.rollout.clone(),
+            schedule: Schedule::of(config),
         }
-    }
-
-    /// Length of a training episode: `min(start + growth * floor(episode / every), horizon)`.
-    pub fn frontier(&self, episode: u64) -> usize {
-        let r = &self.rollout;
-        let grown = r.frontier_start + r.frontier_growth * (episode as usize / r.frontier_every);
-        grown.min(r.horizon)
     }
 }
 
@@ -98,7 +98,7 @@ impl RolloutWorker {
     pub fn new(id: u32, config: &RunConfig, seed: u64) -> Self {
         let env = config.env.build();
         let spec = env.spec().clone();
-        let action_kind = action_kind(&spec.action_space);
+        let action_kind = ActionKind::of(&spec.action_space);
         let l = &config.learner;
         let policy = Policy::new(
             spec.obs_dim,
@@ -208,11 +208,9 @@ impl RolloutWorker {
     pub fn explore_episode(&mut self) -> Trajectory {
         let r = self.settings.rollout.clone();
         let episode = self.episodes;
-        let frontier = self.settings.frontier(episode);
-        let random_only = episode < r.random_episodes as u64;
-        if !random_only
-            && (episode % r.goal_every as u64 == 0 || episode == r.random_episodes as u64)
-        {
+        let frontier = self.settings.schedule.frontier(episode);
+        let random_only = self.settings.schedule.is_random(episode);
+        if self.settings.schedule.new_goal_at(episode) {
             self.choose_goal();
         }
         let policy_steps = if random_only {
@@ -425,17 +423,6 @@ impl RolloutWorker {
         let state = &self.candidates[chosen * obs_dim..(chosen + 1) * obs_dim];
         self.frontier_goal_distance = self.env.oracle_distance(state, &final_goal);
         self.commanded_goal = self.spec.goal_of(state).to_vec();
-    }
-}
-
-/// The learner's view of an environment's action space.
-pub fn action_kind(space: &ActionSpace) -> ActionKind {
-    match space {
-        ActionSpace::Discrete { n } => ActionKind::Discrete { n: *n },
-        ActionSpace::Continuous { low, high } => ActionKind::Continuous {
-            low: low.clone(),
-            high: high.clone(),
-        },
     }
 }
 

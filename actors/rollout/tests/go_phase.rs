@@ -31,6 +31,7 @@ fn go_phases(config: &RunConfig, episodes: usize) -> Vec<(usize, usize, Option<u
     (0..episodes)
         .map(|e| {
             let allowed = settings
+                .schedule
                 .frontier((r.random_episodes + e) as u64)
                 .saturating_sub(r.explore_length);
             let t = worker.explore_episode();

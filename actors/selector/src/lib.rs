@@ -3,6 +3,17 @@
 //!
 //! Queries are asked about the task's goal `g_final`: "which of these two visited states is
 //! closer to it?". Answers without a preference (don't know, timed out) are counted, not trained on.
+//!
+//! A label travels one road: in a run it arrives as a message, once. People's answers are
+//! also stored (the web labeller commits each before it sends it), and the store is read once,
+//! when a trainer starts: up to its row R then ([`SelectorActor::add_stored`]). A message of a
+//! row <= R is one the trainer already has; a later row comes only as a message. Answers to an
+//! earlier incarnation's queries that were never stored (a synthetic labeller's) are counted
+//! and not trained on, so that two labellers answering one query cannot train it twice.
+//!
+//! [`process`] is its process in a pipeline run.
+
+pub mod process;
 
 use anyhow::Result;
 use huge_config::RunConfig;
@@ -15,7 +26,7 @@ use huge_learn::weights::{flatten_into, load_checkpoint, save_checkpoint};
 use huge_protocol::{Answer, EpisodeKind, Label, Model, Query, Trajectory, WeightSnapshot};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::collections::{HashMap, HashSet, VecDeque};
+use std::collections::{HashMap, VecDeque};
 use std::path::Path;
 
 /// What happened to the labels this actor received.
@@ -25,8 +36,11 @@ pub struct LabelCounts {
     pub right: u64,
     pub dont_know: u64,
     pub timed_out: u64,
-    /// Labels for queries this actor never asked or already had an answer for.
+    /// Labels for queries this actor never asked or already had an answer for (a second
+    /// labeller's, or an answer to an earlier incarnation's query that is not trained on).
     pub unknown_query: u64,
+    /// Answers to an earlier incarnation's queries, stored after this one started: trained on.
+    pub late: u64,
 }
 
 impl LabelCounts {
@@ -43,9 +57,9 @@ pub struct SelectorActor {
     from_last_trajectories: usize,
     from_last_steps: usize,
     pending: HashMap<u64, Query>,
-    /// Queries whose preference is already a training comparison (from a message or from the
-    /// label database), so that neither path adds one twice.
-    trained_queries: HashSet<u64>,
+    /// The last label-database row read at the start (0: none).
+    stored_up_to: u64,
+    incarnation: u64,
     next_query_id: u64,
     version: u64,
     pub counts: LabelCounts,
@@ -88,7 +102,8 @@ impl SelectorActor {
             from_last_trajectories: config.labels.from_last_trajectories,
             from_last_steps: config.labels.from_last_steps,
             pending: HashMap::new(),
-            trained_queries: HashSet::new(),
+            stored_up_to: 0,
+            incarnation,
             next_query_id: (incarnation << 32) + 1,
             version: 0,
             counts: LabelCounts::default(),
@@ -142,53 +157,80 @@ impl SelectorActor {
         t.state(i).to_vec()
     }
 
-    /// Records an answer; a preference becomes a training comparison. Each query is answered once.
+    /// Records an answer; a preference becomes a training comparison. Each query is answered
+    /// once: the first answer to a pending query counts, a second is counted as unknown.
     pub fn on_label(&mut self, label: &Label) {
-        let Some(query) = self.pending.remove(&label.query_id) else {
-            self.counts.unknown_query += 1;
+        let id = label.query.id;
+        if self.pending.remove(&id).is_none() {
+            let earlier_incarnation = id >> 32 < self.incarnation;
+            if earlier_incarnation && label.stored_row > self.stored_up_to {
+                self.counts.late += 1;
+                self.train_on(label);
+            } else {
+                self.counts.unknown_query += 1;
+            }
             return;
-        };
+        }
         match label.answer {
             Answer::Left => self.counts.left += 1,
             Answer::Right => self.counts.right += 1,
             Answer::DontKnow => self.counts.dont_know += 1,
             Answer::TimedOut => self.counts.timed_out += 1,
         }
-        if let Some(left_closer) = label.answer.left_is_closer() {
-            if self.trained_queries.insert(query.id) {
-                let comparison = Comparison {
-                    left: query.left,
-                    right: query.right,
-                    goal: query.goal,
-                    left_closer,
-                };
-                self.trainer.add(comparison, &mut self.rng);
-            }
+        if label.stored_row == 0 || label.stored_row > self.stored_up_to {
+            self.train_on(label);
         }
     }
 
-    /// Adds preferences read back from a label database (a restart, a late answer to a query of
-    /// an earlier incarnation, or a replay of another run's labels); returns how many were new.
-    /// With `replayed`, query ids are another run's and are not checked against this one's.
+    /// A query nobody answered in time (or that could not be asked) is counted as timed out.
+    pub fn on_timeout(&mut self, query_id: u64) {
+        if self.pending.remove(&query_id).is_some() {
+            self.counts.timed_out += 1;
+        }
+    }
+
+    fn train_on(&mut self, label: &Label) {
+        let Some(left_closer) = label.answer.left_is_closer() else {
+            return;
+        };
+        let q = &label.query;
+        self.add_comparison(&q.goal, &q.left, &q.right, left_closer);
+    }
+
+    /// Adds one comparison; one of another goal space, or with states of two sizes, is
+    /// skipped (false).
+    fn add_comparison(
+        &mut self,
+        goal: &[f32],
+        left: &[f32],
+        right: &[f32],
+        left_closer: bool,
+    ) -> bool {
+        if goal.len() != self.goal.len() || left.len() != right.len() {
+            return false;
+        }
+        let comparison = Comparison {
+            left: left.to_vec(),
+            right: right.to_vec(),
+            goal: goal.to_vec(),
+            left_closer,
+        };
+        self.trainer.add(comparison, &mut self.rng);
+        true
+    }
+
+    /// Adds preferences read from a label database when the trainer starts (this run's, after
+    /// a restart), or replayed from another run's (`replayed`: their rows are not this run's
+    /// and do not move the mark); returns how many were added.
     pub fn add_stored(&mut self, stored: &[StoredComparison], replayed: bool) -> usize {
         let mut added = 0;
         for c in stored {
-            if c.goal.len() != self.goal.len() || c.left.len() != c.right.len() {
-                continue;
+            if !replayed {
+                self.stored_up_to = self.stored_up_to.max(c.row.max(0) as u64);
             }
-            // A stored answer to a query still pending keeps it pending: its message, on its
-            // way, is counted when it arrives (and adds no second comparison).
-            if !replayed && !self.trained_queries.insert(c.query_id) {
-                continue;
+            if self.add_comparison(&c.goal, &c.left, &c.right, c.left_closer) {
+                added += 1;
             }
-            let comparison = Comparison {
-                left: c.left.clone(),
-                right: c.right.clone(),
-                goal: c.goal.clone(),
-                left_closer: c.left_closer,
-            };
-            self.trainer.add(comparison, &mut self.rng);
-            added += 1;
         }
         added
     }
@@ -260,9 +302,9 @@ mod tests {
         a
     }
 
-    fn stored(query_id: u64) -> StoredComparison {
+    fn stored(query_id: u64, row: i64) -> StoredComparison {
         StoredComparison {
-            row: query_id as i64,
+            row,
             query_id,
             goal: vec![0.5, 0.5],
             left: vec![0.1, 0.1],
@@ -282,36 +324,85 @@ mod tests {
     }
 
     #[test]
-    fn a_stored_answer_and_its_message_make_one_comparison_and_one_label() {
+    fn an_answer_read_from_the_store_at_the_start_and_then_received_trains_once() {
         let mut a = actor(0);
         let q = a.make_queries(1).remove(0);
-        // The web labeller commits the row before it publishes the message.
-        assert_eq!(a.add_stored(&[stored(q.id)], false), 1);
+        // The web labeller commits the row (row 7) before it publishes the message.
+        assert_eq!(a.add_stored(&[stored(q.id, 7)], false), 1);
         a.on_label(&Label {
-            query_id: q.id,
+            query: q.clone(),
             answer: Answer::Left,
+            stored_row: 7,
         });
-        assert_eq!(a.comparisons(), 1);
-        assert_eq!(a.counts.answered(), 1);
-        assert_eq!(a.counts.unknown_query, 0);
         assert_eq!(
-            a.add_stored(&[stored(q.id)], false),
-            0,
-            "read again: not added again"
+            a.comparisons(),
+            1,
+            "the message of a row already read adds nothing"
         );
+        assert_eq!(a.counts.answered(), 1);
+        let later = a.make_queries(1).remove(0);
+        a.on_label(&Label {
+            query: later,
+            answer: Answer::Right,
+            stored_row: 8,
+        });
+        assert_eq!(
+            a.comparisons(),
+            2,
+            "a row stored after the start comes as its message"
+        );
+    }
+
+    #[test]
+    fn a_second_answer_to_one_query_is_counted_and_not_trained() {
+        let mut a = actor(0);
+        let q = a.make_queries(1).remove(0);
+        a.on_label(&Label::new(q.clone(), Answer::Left));
+        a.on_label(&Label::new(q, Answer::Right));
+        assert_eq!(a.comparisons(), 1);
+        assert_eq!((a.counts.answered(), a.counts.unknown_query), (1, 1));
+    }
+
+    #[test]
+    fn a_stored_answer_to_an_earlier_incarnations_query_trains_the_restarted_trainer() {
+        let mut old = actor(0);
+        let q = old.make_queries(1).remove(0);
+        let mut restarted = actor(1);
+        restarted.add_stored(&[stored(999, 3)], false);
+        restarted.on_label(&Label {
+            query: q.clone(),
+            answer: Answer::Left,
+            stored_row: 4,
+        });
+        assert_eq!((restarted.comparisons(), restarted.counts.late), (2, 1));
+        // Not stored (a synthetic labeller's): counted, not trained.
+        restarted.on_label(&Label::new(q, Answer::Left));
+        assert_eq!(
+            (restarted.comparisons(), restarted.counts.unknown_query),
+            (2, 1)
+        );
+    }
+
+    #[test]
+    fn a_timed_out_query_is_counted_once() {
+        let mut a = actor(0);
+        let q = a.make_queries(1).remove(0);
+        a.on_timeout(q.id);
+        a.on_timeout(q.id);
+        assert_eq!((a.counts.timed_out, a.pending_queries()), (1, 0));
     }
 
     #[test]
     fn replayed_labels_of_another_run_are_all_added() {
         let mut a = actor(0);
-        let n = a.add_stored(&[stored(1), stored(1), stored(2)], true);
+        let n = a.add_stored(&[stored(1, 1), stored(1, 1), stored(2, 2)], true);
         assert_eq!((n, a.comparisons()), (3, 3));
     }
 
     #[test]
     fn stored_comparisons_of_another_goal_space_are_skipped() {
         let mut a = actor(0);
-        let mut wrong = stored(9);
+        let mut wrong = stored(9, 9);
         wrong.goal = vec![0.0; 5];
         assert_eq!(a.add_stored(&[wrong], true), 0);
     }

@@ -1,31 +1,17 @@
-//! Drives HUGE's roles and owns the run directory.
+//! Supervision and the two drivers.
 //!
-//! [`lockstep`] runs the four roles in one process in the paper's order: deterministic for
-//! a seed, used by the tests and to reproduce the paper's sample counts.
+//! - [`lockstep`] runs the roles in one process in the paper's order: deterministic for a
+//!   seed, used by the tests and to reproduce the paper's sample counts.
+//! - [`pipeline`] starts one process per actor ([`processes`]), watches them, restarts them by
+//!   their policy, turns the evaluator's records into metrics rows and ends the run.
+//! - [`cleanup`] removes what crashed runs left in shared memory.
 //!
-//! A run directory holds:
-//! ```text
-//! config.toml      the resolved config (seed included): rerun with `huge run config.toml`
-//! metrics.csv      one row per evaluation, flushed as written
-//! summary.json     headline numbers, replaced atomically
-//! curve.png        eval success and final distance against timesteps
-//! checkpoints/     policy.safetensors, selector.safetensors, replay.safetensors (the learner's),
-//!                  policy-solved.safetensors (the weights of the latest evaluation that solved)
-//! logs/            one log file per process
-//! ```
+//! The roles' own loops live in their crates (`huge_learner::process`, ...); the run
+//! directory, status files and heartbeat in `huge_runtime`.
 
-pub mod actor_runtime;
-pub mod attach;
 pub mod cleanup;
-pub mod evaluate;
-pub mod inspect;
 pub mod lockstep;
 pub mod pipeline;
 pub mod processes;
-pub mod roles;
-pub mod run_dir;
-pub mod status;
-pub mod status_view;
 
 pub use lockstep::{run_lockstep, LockstepOutcome};
-pub use run_dir::RunDir;

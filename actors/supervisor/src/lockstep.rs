@@ -1,24 +1,27 @@
 //! The lockstep driver: HUGE's roles in one process, in the paper's order.
 //!
 //! ```text
-//! for each episode:
+//! for each episode e:
 //!     trajectory = rollout.explore_episode()            (go to a frontier goal, then explore)
 //!     learner and selector trainer receive the trajectory
-//!     after the random episodes: learner.train(updates_per_episode), rollout loads the policy
-//!     every labels.every_episodes: selector asks queries, labeller answers, selector trains,
-//!                                  rollout loads the selector
-//!     every eval.every_episodes: greedy episodes toward the task's goal -> metrics.csv
+//!     learner.train(schedule.updates_after(e)), rollout loads the policy
+//!     if schedule.label_round_after(e): selector asks queries, labeller answers, selector
+//!                                       trains, rollout loads the selector
+//!     if schedule.evaluates_at(e + 1): greedy episodes toward the task's goal -> metrics.csv
 //! ```
-//! The roles exchange the same messages they exchange between processes, so the algorithm
-//! code is one and the same in both drivers. For a given seed the run is deterministic.
+//! The roles exchange the same messages they exchange between processes, and both drivers
+//! follow the same [`Schedule`], so a config means one algorithm. For a given seed the run
+//! is deterministic.
 
-use crate::run_dir::RunDir;
 use anyhow::{Context, Result};
-use huge_config::{Algorithm, RunConfig, TimestepAccounting};
+use huge_config::{RunConfig, Schedule, TimestepAccounting};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
+use huge_learn::policy::ActionKind;
 use huge_learner::Learner;
 use huge_report::{plot_learning_curve, MetricsRow, MetricsWriter, Summary};
+use huge_rollout::process::evaluate_keeping_solved;
 use huge_rollout::RolloutWorker;
+use huge_runtime::{role_seed, RunDir, SeedRole};
 use huge_selector::SelectorActor;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -44,11 +47,6 @@ impl Progress for Silent {
     fn on_eval(&mut self, _: &MetricsRow, _: u64) {}
 }
 
-/// Seeds of the roles, derived from the run's seed so that they never share a stream.
-fn role_seed(seed: u64, role: u64) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(role)
-}
-
 pub fn run_lockstep(
     config: &RunConfig,
     seed: u64,
@@ -66,24 +64,32 @@ pub fn run_lockstep(
     // The roles. Networks are created in a fixed order so the seed fixes every weight.
     let env = config.env.build();
     let spec = env.spec().clone();
-    let actions = huge_rollout::action_kind(&spec.action_space);
+    let actions = ActionKind::of(&spec.action_space);
     let final_goal = env.final_goal().to_vec();
     let mut learner = Learner::new(
         &config,
         spec.obs_dim,
         spec.goal_range.clone(),
         &actions,
-        role_seed(seed, 1),
+        role_seed(seed, SeedRole::Learner, 0),
     )?;
-    let mut selector =
-        SelectorActor::new(&config, spec.obs_dim, final_goal, role_seed(seed, 2), 0)?;
-    let mut rollout = RolloutWorker::new(0, &config, role_seed(seed, 3));
+    let mut selector = SelectorActor::new(
+        &config,
+        spec.obs_dim,
+        final_goal,
+        role_seed(seed, SeedRole::Selector, 0),
+        0,
+    )?;
+    let mut rollout = RolloutWorker::new(0, &config, role_seed(seed, SeedRole::Rollout(0), 0));
     let label_settings = SyntheticSettings {
         noise_std: config.labels.noise_std,
         min_difference: config.labels.min_difference,
     };
-    let mut labeller =
-        SyntheticLabeller::new(config.env.build(), label_settings, role_seed(seed, 4));
+    let mut labeller = SyntheticLabeller::new(
+        config.env.build(),
+        label_settings,
+        role_seed(seed, SeedRole::Labeller, 0),
+    );
     let mut policy_snapshot = learner.snapshot();
     rollout.on_snapshot(&policy_snapshot)?;
     rollout.on_snapshot(&selector.snapshot())?;
@@ -91,10 +97,11 @@ pub fn run_lockstep(
 
     let mut metrics = MetricsWriter::create(&run_dir.path)?;
     let mut rows = Vec::new();
-    let (budget, r, uses_selector) = (
+    let schedule = Schedule::of(&config);
+    let (budget, horizon, uses_selector) = (
         config.run.timesteps,
-        config.rollout.clone(),
-        config.run.algorithm == Algorithm::Huge,
+        config.rollout.horizon,
+        schedule.label_every.is_some(),
     );
     // `timesteps` counts real env steps; `charged` is what the budget sees (see TimestepAccounting).
     let (mut timesteps, mut episodes, mut charged) = (0u64, 0u64, 0u64);
@@ -104,7 +111,7 @@ pub fn run_lockstep(
                         episodes: u64,
                         labels: u64|
      -> Result<MetricsRow> {
-        let score = crate::roles::evaluate_keeping_solved(rollout, &config, &run_dir.path)?;
+        let score = evaluate_keeping_solved(rollout, &config, run_dir)?;
         let (success, distance) = (score.success as f32, score.distance as f32);
         let row = MetricsRow {
             timesteps,
@@ -142,25 +149,23 @@ pub fn run_lockstep(
         timesteps += trajectory.len() as u64;
         charged += match config.run.timestep_accounting {
             TimestepAccounting::EnvSteps => trajectory.len() as u64,
-            TimestepAccounting::Horizon => r.horizon as u64,
+            TimestepAccounting::Horizon => horizon as u64,
         };
         episodes += 1;
         selector.on_trajectory(trajectory.clone());
         learner.on_trajectory(trajectory);
 
         // 2. GCSL updates on relabelled replay; the rollout acts with the new policy.
-        if episode >= r.random_episodes as u64 {
-            learner.train(config.learner.updates_per_episode);
+        let updates = schedule.updates_after(episode);
+        if updates > 0 {
+            learner.train(updates as usize);
             learner.snapshot_into(&mut policy_snapshot);
             rollout.on_snapshot(&policy_snapshot)?;
         }
 
         // 3. A label round: queries, answers, Bradley-Terry training, new selector weights.
-        if uses_selector
-            && episode > r.random_episodes as u64
-            && episode % config.labels.every_episodes as u64 == 0
-        {
-            for query in selector.make_queries(config.labels.per_round) {
+        if schedule.label_round_after(episode) {
+            for query in selector.make_queries(schedule.labels_per_round) {
                 let label = labeller.answer(&query);
                 selector.on_label(&label);
             }
@@ -171,7 +176,7 @@ pub fn run_lockstep(
 
         // 4. Evaluation and checkpoints.
         progress.on_episode(timesteps, episodes);
-        if episodes % config.eval.every_episodes as u64 == 0 {
+        if schedule.evaluates_at(episodes) {
             last_eval_episode = episodes;
             let row = evaluate(
                 &mut rollout,
@@ -184,7 +189,7 @@ pub fn run_lockstep(
                 break;
             }
         }
-        if episodes % config.runtime.checkpoint_every_episodes as u64 == 0 {
+        if schedule.checkpoints_at(episodes) {
             save_checkpoints(run_dir, &learner, &selector, uses_selector)?;
         }
     }

@@ -1,32 +1,20 @@
 //! The multi-process driver: the supervisor's side.
 //!
 //! It starts one process per actor, watches them (exit, heartbeat), restarts them by their
-//! policy, turns rollout worker 0's evaluations into metrics rows, and ends the run when the
-//! budget is spent, the task is solved (`run.stop_on_success`) or the user presses Ctrl-C.
+//! policy, turns each evaluation record of rollout worker 0 into a metrics row, and ends the
+//! run when the budget is spent, the task is solved (`run.stop_on_success`) or the user
+//! presses Ctrl-C.
 
 use crate::processes::{ActorSpec, ActorState, SupervisedChild};
-use crate::run_dir::RunDir;
-use crate::status::{
-    now_unix, read_actor_statuses, stop_file, write_json_atomic, ActorStatus, SupervisedActor,
-    SupervisorStatus,
-};
 use anyhow::{bail, Context, Result};
 use huge_config::{LabelSource, RunConfig, TimestepAccounting};
+use huge_ipc::{RunNode, Waiter, WakeSource};
 use huge_report::{plot_learning_curve, MetricsRow, MetricsWriter, Summary};
+use huge_runtime::status::{now_unix, read_actor_statuses};
+use huge_runtime::{ActorStatus, RunDir, SupervisedActor, SupervisorStatus};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// Counter and value names the actors report (see `actors::*`).
-pub mod keys {
-    pub const ENV_STEPS: &str = "env_steps";
-    pub const EPISODES: &str = "episodes";
-    pub const EVALS: &str = "evals";
-    pub const EVAL_SUCCESS: &str = "eval_success";
-    pub const EVAL_DISTANCE: &str = "eval_distance";
-    pub const LABELS: &str = "labels";
-    pub const UPDATES: &str = "updates";
-}
 
 pub struct PipelineOutcome {
     pub summary: Summary,
@@ -82,10 +70,14 @@ pub fn run_pipeline(
     let started = Instant::now();
     std::fs::write(run_dir.config_path(), config.to_toml())
         .with_context(|| format!("writing {}", run_dir.config_path().display()))?;
-    let _ = std::fs::remove_file(stop_file(&run_dir.path));
+    let _ = std::fs::remove_file(run_dir.stop_file());
     crate::cleanup::cleanup_crashed_runs()
         .context("cleaning resources crashed earlier runs left behind")?;
-    let run_id = crate::roles::create_run_id(&run_dir.path)?;
+    let run_id = run_dir.create_run_id()?;
+    // Subscribed before any actor starts: no evaluation is published to nobody.
+    let node = RunNode::join(&run_id, "supervisor")?;
+    let evals = node.eval_subscriber()?;
+    let waiter = Waiter::new()?;
 
     let mut children = Vec::new();
     for spec in actor_specs(config, run_dir) {
@@ -95,13 +87,13 @@ pub fn run_pipeline(
     }
     let mut metrics = MetricsWriter::create(&run_dir.path)?;
     let mut rows = Vec::new();
-    let (mut evals_seen, mut interrupted, mut failure) = (0u64, false, None);
+    let (mut interrupted, mut failure) = (false, None);
     let mut cleanup_due = false;
     let p = &config.pipeline;
     let tick = Duration::from_millis(100);
-    loop {
-        std::thread::sleep(tick);
-        let statuses = read_actor_statuses(&run_dir.path);
+    'supervise: loop {
+        waiter.wait(&[&evals as &dyn WakeSource], tick)?;
+        let statuses = read_actor_statuses(run_dir);
         for child in children.iter_mut() {
             // A dead actor's ports count as connected until cleaned up (publishers would wait
             // on its full queue): clean up as soon as it is reaped.
@@ -137,34 +129,22 @@ pub fn run_pipeline(
         }
         write_supervisor_status(run_dir, &children)?;
 
-        // Metrics: a new evaluation by rollout worker 0 becomes a row with the run's totals.
+        // Metrics: each evaluation record becomes a row with the run's totals.
         let totals = Totals::of(&statuses, config);
-        if let Some(w0) = statuses.get("rollout-0") {
-            let evals = w0.counters.get(keys::EVALS).copied().unwrap_or(0);
-            if evals > evals_seen {
-                evals_seen = evals;
-                let row = MetricsRow {
-                    timesteps: totals.env_steps,
-                    episodes: totals.episodes,
-                    labels: totals.labels,
-                    eval_success: w0
-                        .values
-                        .get(keys::EVAL_SUCCESS)
-                        .copied()
-                        .unwrap_or(f64::NAN) as f32,
-                    eval_distance: w0
-                        .values
-                        .get(keys::EVAL_DISTANCE)
-                        .copied()
-                        .unwrap_or(f64::NAN) as f32,
-                    wall_s: started.elapsed().as_secs_f64(),
-                };
-                metrics.append(&row)?;
-                rows.push(row);
-                tracing::info!(?row, "eval");
-                if config.run.stop_on_success && row.eval_success >= config.run.success_threshold {
-                    break;
-                }
+        while let Some(e) = evals.receive()? {
+            let row = MetricsRow {
+                timesteps: totals.env_steps,
+                episodes: totals.episodes.max(e.episodes),
+                labels: totals.labels,
+                eval_success: e.success as f32,
+                eval_distance: e.distance as f32,
+                wall_s: started.elapsed().as_secs_f64(),
+            };
+            metrics.append(&row)?;
+            rows.push(row);
+            tracing::info!(?row, "eval");
+            if config.run.stop_on_success && row.eval_success >= config.run.success_threshold {
+                break 'supervise;
             }
         }
         if totals.charged >= config.run.timesteps || failure.is_some() {
@@ -178,6 +158,7 @@ pub fn run_pipeline(
 
     stop_all(&mut children, run_dir, Duration::from_secs_f64(p.grace_s))?;
     write_supervisor_status(run_dir, &children)?;
+    drop((evals, waiter, node));
     huge_ipc::cleanup_stale(&run_id).context("cleaning up shared memory after the run")?;
     if let Some(message) = failure {
         bail!(message);
@@ -223,15 +204,9 @@ struct Totals {
 
 impl Totals {
     fn of(statuses: &BTreeMap<String, ActorStatus>, config: &RunConfig) -> Totals {
-        let sum = |prefix: &str, key: &str| {
-            statuses
-                .iter()
-                .filter(|(n, _)| n.starts_with(prefix))
-                .map(|(_, s)| s.counters.get(key).copied().unwrap_or(0))
-                .sum::<u64>()
-        };
-        let env_steps = sum("rollout-", keys::ENV_STEPS);
-        let episodes = sum("rollout-", keys::EPISODES);
+        let rollouts = || statuses.values().filter_map(ActorStatus::rollout);
+        let env_steps = rollouts().map(|r| r.env_steps).sum();
+        let episodes = rollouts().map(|r| r.episodes).sum();
         let charged = match config.run.timestep_accounting {
             TimestepAccounting::EnvSteps => env_steps,
             TimestepAccounting::Horizon => episodes * config.rollout.horizon as u64,
@@ -239,7 +214,10 @@ impl Totals {
         Totals {
             env_steps,
             episodes,
-            labels: sum("selector", keys::LABELS),
+            labels: statuses
+                .get("selector")
+                .and_then(ActorStatus::selector)
+                .map_or(0, |s| s.labels),
             charged,
         }
     }
@@ -249,7 +227,7 @@ impl Totals {
 fn is_hung(child: &SupervisedChild, status: Option<&ActorStatus>, hung_after_s: f64) -> bool {
     let Some(pid) = child.pid() else { return false };
     match status {
-        Some(s) if s.pid == pid => now_unix() - s.heartbeat_unix > hung_after_s,
+        Some(s) if s.header.pid == pid => now_unix() - s.header.heartbeat_unix > hung_after_s,
         // No heartbeat from this incarnation yet: give it the start-up allowance.
         _ => false,
     }
@@ -262,7 +240,7 @@ fn stop_all(children: &mut [SupervisedChild], run_dir: &RunDir, grace: Duration)
     let (producers, consumers): (Vec<_>, Vec<_>) = children
         .iter_mut()
         .partition(|c| c.spec.name.starts_with("rollout") || c.spec.name.starts_with("labeller"));
-    let file = stop_file(&run_dir.path);
+    let file = run_dir.stop_file();
     std::fs::create_dir_all(file.parent().expect("has a parent"))?;
     std::fs::write(&file, b"producers\n")?;
     stop_phase(producers, grace);
@@ -298,13 +276,10 @@ fn write_supervisor_status(run_dir: &RunDir, children: &[SupervisedChild]) -> Re
             state: format!("{:?}", c.state).to_lowercase(),
         })
         .collect();
-    let status = SupervisorStatus {
+    SupervisorStatus {
         pid: std::process::id(),
         heartbeat_unix: now_unix(),
         actors,
-    };
-    write_json_atomic(
-        &crate::status::status_dir(&run_dir.path).join("supervisor.json"),
-        &status,
-    )
+    }
+    .write(run_dir)
 }

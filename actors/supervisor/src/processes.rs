@@ -4,7 +4,7 @@
 //! so that a stop reaches everything it started. Stopping escalates: the stop file (a polite
 //! request every actor checks at each heartbeat), then SIGTERM after `grace`, then SIGKILL
 //! after another `grace`. Actors ask the kernel to send them SIGTERM when the supervisor dies
-//! ([`exit_with_parent`]), so even a `kill -9` of the supervisor leaves no orphan behind.
+//! (`huge_runtime::exit_with_parent`), so even a `kill -9` of the supervisor leaves no orphan behind.
 
 use huge_config::{RestartPolicy, RestartWhen};
 use std::collections::VecDeque;
@@ -197,18 +197,5 @@ fn signal_group(pid: u32, signal: i32) {
     // SAFETY: kill(2) with a negative pid signals that process group; no memory is touched.
     unsafe {
         libc::kill(-(pid as i32), signal);
-    }
-}
-
-/// Called first thing in an actor: the kernel sends SIGTERM when the supervisor dies, and an
-/// actor whose supervisor already died (the race before prctl) exits at once.
-pub fn exit_with_parent(parent_pid: u32) {
-    // SAFETY: prctl(PR_SET_PDEATHSIG) only sets a flag of this process.
-    unsafe {
-        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-    }
-    if std::os::unix::process::parent_id() != parent_pid {
-        eprintln!("the supervisor (pid {parent_pid}) is gone; exiting");
-        std::process::exit(3);
     }
 }

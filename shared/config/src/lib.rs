@@ -12,6 +12,9 @@ use huge_envs::pusher::PusherParams;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+pub mod schedule;
+pub use schedule::Schedule;
+
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -306,9 +309,6 @@ impl Default for RestartPolicy {
 pub struct PipelineConfig {
     pub rollout_workers: usize,
     pub labels: LabelSource,
-    /// Policy updates per env step (paper: updates_per_episode per ~horizon steps); 0 lets the
-    /// learner run free, as fast as it can.
-    pub updates_per_step: f64,
     /// The learner publishes a policy snapshot every this many updates.
     pub snapshot_every_updates: u64,
     /// A query not answered within this time expires; training goes on without it.
@@ -332,7 +332,6 @@ impl Default for PipelineConfig {
         PipelineConfig {
             rollout_workers: 1,
             labels: LabelSource::Synthetic,
-            updates_per_step: 100.0 / 70.0,
             snapshot_every_updates: 100,
             query_timeout_s: 30.0,
             heartbeat_s: 0.5,
@@ -521,7 +520,6 @@ impl RunConfig {
         at_least("eval.episodes", self.eval.episodes, 1)?;
         let p = &self.pipeline;
         at_least("pipeline.rollout_workers", p.rollout_workers, 1)?;
-        at_least("pipeline.updates_per_step", p.updates_per_step, 0.0)?;
         at_least(
             "pipeline.snapshot_every_updates",
             p.snapshot_every_updates,

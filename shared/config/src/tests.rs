@@ -76,7 +76,6 @@ fn a_bad_pipeline_setting_is_refused_naming_the_key() {
             "pipeline.checkpoint_every_s=-1",
             "pipeline.checkpoint_every_s",
         ),
-        ("pipeline.updates_per_step=-2", "pipeline.updates_per_step"),
         (
             "pipeline.learner_restart={ when = \"always\", window_s = 0 }",
             "pipeline.learner_restart.window_s",

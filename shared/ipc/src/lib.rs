@@ -5,6 +5,7 @@
 //! rollout --trajectories--> learner, selector trainer
 //! learner --weights/policy--> rollout        selector trainer --weights/selector--> rollout
 //! selector trainer --queries--> labeller --labels--> selector trainer
+//! rollout worker 0 --evals--> supervisor
 //! ```
 //!
 //! # Shape
@@ -26,6 +27,7 @@
 //! | weights/policy, weights/selector | 1 | the newest replaces the unread one ([`Delivery::NewestWins`]) |
 //! | queries | 64 | refused at once with [`IpcError::ConsumerFull`] ([`Delivery::RefuseWhenFull`]) |
 //! | labels | 256 | the publisher waits, as for trajectories |
+//! | evals | 64 | the publisher waits, as for trajectories |
 //!
 //! Nothing is dropped silently: waits and failed deliveries are counted per publisher
 //! ([`SendStats`]). iceoryx2's own default (safe overflow) would drop the oldest unread sample
@@ -82,7 +84,9 @@ pub mod wire;
 
 pub use cleanup::{cleanup_stale, leftover_files, process_alive, remove_run_files, CleanupReport};
 pub use error::IpcError;
-pub use queries::{LabelPublisher, LabelSubscriber, QueryPublisher, QuerySubscriber};
+pub use queries::{
+    EvalPublisher, EvalSubscriber, LabelPublisher, LabelSubscriber, QueryPublisher, QuerySubscriber,
+};
 pub use run::{Delivery, ReceiveStats, RunId, RunNode, SendStats, Topic, DEFAULT_MAX_BLOCK};
 pub use trajectories::{TrajectoryPublisher, TrajectorySubscriber, TrajectoryView};
 pub use waiter::{Waiter, Wake, WakeSource, MAX_WAKE_SOURCES};

@@ -1,5 +1,6 @@
-//! Queries (selector trainer -> labeller) and labels (labeller -> selector trainer): small
-//! fixed-size messages, copied out on receipt.
+//! Queries (selector trainer -> labeller), labels (labeller -> selector trainer) and
+//! evaluation records (rollout worker 0 -> supervisor): small fixed-size messages, copied out
+//! on receipt.
 //!
 //! Back-pressure:
 //! - queries: [`Delivery::RefuseWhenFull`](crate::Delivery::RefuseWhenFull). A labeller (maybe
@@ -7,11 +8,13 @@
 //!   [`IpcError::ConsumerFull`], and the selector trainer keeps training and asks again later.
 //! - labels: [`Delivery::BlockPublisher`](crate::Delivery::BlockPublisher). Labels are the
 //!   expensive data: up to 256 wait for the selector trainer, then the labeller waits.
+//! - evals: [`Delivery::BlockPublisher`](crate::Delivery::BlockPublisher), 64 queued: every
+//!   evaluation becomes one row of metrics.csv.
 //!
 //! Each query goes to every connected labeller (publish-subscribe): run one labeller per run,
 //! or let the selector trainer keep the first answer per query id.
 
-use huge_protocol::{Label, Query};
+use huge_protocol::{EvalRecord, Label, Query};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 
@@ -19,7 +22,7 @@ use crate::error::IpcError;
 use crate::port::{configure, open_error, protocol_attribute, Inbox, Outbox, TopicName};
 use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
 use crate::waiter::{sealed, WakeSource};
-use crate::wire::{LabelMessage, QueryMessage};
+use crate::wire::{EvalMessage, LabelMessage, QueryMessage};
 
 type FixedService<M> =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>;
@@ -84,6 +87,65 @@ fn send<M: std::fmt::Debug + ZeroCopySend>(
             .map_err(|e| IpcError::transport(&outbox.topic.full, "loaning a sample", e))?;
         Ok(sample.write_payload(make(sequence)))
     })
+}
+
+/// A fixed message sent with a sequence number (labels, evaluation records), so that a
+/// consumer drops the repeats of a send that was retried.
+trait Sequenced: std::fmt::Debug + ZeroCopySend {
+    type Decoded;
+    fn protocol_version(&self) -> u32;
+    fn sequence(&self) -> u64;
+    fn decode(&self) -> Result<Self::Decoded, String>;
+}
+
+impl Sequenced for LabelMessage {
+    type Decoded = Label;
+    fn protocol_version(&self) -> u32 {
+        LabelMessage::protocol_version(self)
+    }
+    fn sequence(&self) -> u64 {
+        self.sequence
+    }
+    fn decode(&self) -> Result<Label, String> {
+        LabelMessage::decode(self)
+    }
+}
+
+impl Sequenced for EvalMessage {
+    type Decoded = EvalRecord;
+    fn protocol_version(&self) -> u32 {
+        self.protocol_version
+    }
+    fn sequence(&self) -> u64 {
+        self.sequence
+    }
+    fn decode(&self) -> Result<EvalRecord, String> {
+        Ok(EvalMessage::decode(self))
+    }
+}
+
+/// The next message that is not a repeat, if one is waiting; a refused one is an error naming
+/// the topic.
+fn receive_sequenced<M: Sequenced>(inbox: &Inbox<M, ()>) -> Result<Option<M::Decoded>, IpcError> {
+    loop {
+        let Some(sample) = inbox
+            .subscriber
+            .receive()
+            .map_err(|e| inbox.receive_error(e))?
+        else {
+            return Ok(None);
+        };
+        let message = sample.payload();
+        inbox.check_protocol(message.protocol_version())?;
+        let decoded = message
+            .decode()
+            .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+        if inbox.is_repeat(sample.origin(), message.sequence()) {
+            continue;
+        }
+        inbox.count_received();
+        return Ok(Some(decoded));
+    }
 }
 
 /// Sends comparison queries to the labeller(s).
@@ -177,8 +239,11 @@ impl LabelPublisher {
 
     /// Sends `label`; waits while the selector trainer's queue (256) is full.
     pub fn publish(&self, label: &Label) -> Result<(), IpcError> {
-        send(&self.outbox, |sequence| {
-            LabelMessage::encode(label, self.protocol_version, sequence)
+        let message = LabelMessage::encode(label, self.protocol_version, 0)
+            .map_err(|reason| IpcError::unsendable(&self.outbox.topic.full, reason))?;
+        send(&self.outbox, |sequence| LabelMessage {
+            sequence,
+            ..message
         })
     }
 
@@ -205,26 +270,7 @@ impl LabelSubscriber {
 
     /// The next label, if one is waiting; a refused message is an error naming the topic.
     pub fn receive(&self) -> Result<Option<Label>, IpcError> {
-        let inbox = &self.inbox;
-        loop {
-            let Some(sample) = inbox
-                .subscriber
-                .receive()
-                .map_err(|e| inbox.receive_error(e))?
-            else {
-                return Ok(None);
-            };
-            let message = sample.payload();
-            inbox.check_protocol(message.protocol_version)?;
-            let label = message
-                .decode()
-                .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
-            if inbox.is_repeat(sample.origin(), message.sequence) {
-                continue;
-            }
-            inbox.count_received();
-            return Ok(Some(label));
-        }
+        receive_sequenced(&self.inbox)
     }
 
     pub fn stats(&self) -> ReceiveStats {
@@ -235,6 +281,58 @@ impl LabelSubscriber {
 impl sealed::Sealed for LabelSubscriber {}
 
 impl WakeSource for LabelSubscriber {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.inbox.listener
+    }
+}
+
+/// Sends evaluation records (rollout worker 0).
+pub struct EvalPublisher {
+    outbox: Outbox<EvalMessage, ()>,
+    protocol_version: u32,
+}
+
+impl EvalPublisher {
+    pub(crate) fn create(node: &RunNode) -> Result<Self, IpcError> {
+        Ok(EvalPublisher {
+            outbox: outbox(node, Topic::Evals)?,
+            protocol_version: node.protocol_version(),
+        })
+    }
+
+    /// Sends `record`; waits while the supervisor's queue (64) is full.
+    pub fn publish(&self, record: &EvalRecord) -> Result<(), IpcError> {
+        send(&self.outbox, |sequence| {
+            EvalMessage::encode(record, self.protocol_version, sequence)
+        })
+    }
+
+    pub fn consumers(&self) -> usize {
+        self.outbox.consumers()
+    }
+}
+
+/// Receives evaluation records (the supervisor).
+pub struct EvalSubscriber {
+    inbox: Inbox<EvalMessage, ()>,
+}
+
+impl EvalSubscriber {
+    pub(crate) fn create(node: &RunNode) -> Result<Self, IpcError> {
+        Ok(EvalSubscriber {
+            inbox: inbox(node, Topic::Evals)?,
+        })
+    }
+
+    /// The next record, if one is waiting.
+    pub fn receive(&self) -> Result<Option<EvalRecord>, IpcError> {
+        receive_sequenced(&self.inbox)
+    }
+}
+
+impl sealed::Sealed for EvalSubscriber {}
+
+impl WakeSource for EvalSubscriber {
     fn listener(&self) -> &Listener<ipc::Service> {
         &self.inbox.listener
     }

@@ -9,7 +9,9 @@ use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 
 use crate::error::IpcError;
-use crate::queries::{LabelPublisher, LabelSubscriber, QueryPublisher, QuerySubscriber};
+use crate::queries::{
+    EvalPublisher, EvalSubscriber, LabelPublisher, LabelSubscriber, QueryPublisher, QuerySubscriber,
+};
 use crate::trajectories::{TrajectoryPublisher, TrajectorySubscriber};
 use crate::weights::{WeightPublisher, WeightSubscriber};
 
@@ -74,6 +76,8 @@ pub enum Topic {
     Queries,
     /// labeller -> selector trainer
     Labels,
+    /// rollout worker 0 -> supervisor
+    Evals,
 }
 
 impl Topic {
@@ -84,6 +88,7 @@ impl Topic {
             Topic::Weights(Model::Selector) => "weights/selector",
             Topic::Queries => "queries",
             Topic::Labels => "labels",
+            Topic::Evals => "evals",
         }
     }
 
@@ -135,6 +140,16 @@ impl Topic {
                 max_publishers: 4,
                 max_subscribers: 2,
                 subscriber_buffer: 256,
+                subscriber_borrowed: 2,
+                history: 0,
+                delivery: Delivery::BlockPublisher,
+            },
+            // Every evaluation is a row of metrics.csv: none dropped. Two publishers while a
+            // restarted worker 0 overlaps its dead incarnation.
+            Topic::Evals => TopicSettings {
+                max_publishers: 2,
+                max_subscribers: 2,
+                subscriber_buffer: 64,
                 subscriber_borrowed: 2,
                 history: 0,
                 delivery: Delivery::BlockPublisher,
@@ -315,6 +330,14 @@ impl RunNode {
 
     pub fn label_subscriber(&self) -> Result<LabelSubscriber, IpcError> {
         LabelSubscriber::create(self)
+    }
+
+    pub fn eval_publisher(&self) -> Result<EvalPublisher, IpcError> {
+        EvalPublisher::create(self)
+    }
+
+    pub fn eval_subscriber(&self) -> Result<EvalSubscriber, IpcError> {
+        EvalSubscriber::create(self)
     }
 }
 

@@ -6,14 +6,15 @@
 //! | trajectories | [`TrajectoryHeader`] | `[f32]`: goal, then `len + 1` states, then `len` actions, row-major |
 //! | weights/policy, weights/selector | [`WeightSnapshotHeader`] | `[f32]`: all parameters |
 //! | queries | none | [`QueryMessage`] (fixed size) |
-//! | labels | none | [`LabelMessage`] (fixed size) |
+//! | labels | none | [`LabelMessage`] (fixed size: the query and the answer) |
+//! | evals | none | [`EvalMessage`] (fixed size) |
 //!
 //! Every type has a stable `type_name`: iceoryx2 refuses to connect two processes whose types
 //! differ in name, size or alignment. Fields are ordered largest first with explicit reserved
 //! bytes, so no layout has hidden padding. Every message also carries `protocol_version`, checked
 //! on receipt.
 
-use huge_protocol::{Answer, EpisodeKind, Label, Model, Query, Trajectory};
+use huge_protocol::{Answer, EpisodeKind, EvalRecord, Label, Model, Query, Trajectory};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The most floats a [`QueryMessage`] holds per goal and per state.
@@ -233,29 +234,33 @@ impl QueryMessage {
     }
 }
 
-/// A labeller's answer to one query.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+/// A labeller's answer to one query, with the query (see [`huge_protocol::Label`]).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("huge.LabelMessage")]
 pub struct LabelMessage {
-    pub query_id: u64,
+    pub query: QueryMessage,
     /// As in [`TrajectoryHeader::sequence`].
     pub sequence: u64,
-    pub protocol_version: u32,
+    pub stored_row: u64,
     /// An [`Answer`] as `u8`.
     pub answer: u8,
-    pub reserved: [u8; 3],
+    pub reserved: [u8; 7],
 }
 
 impl LabelMessage {
-    pub fn encode(l: &Label, protocol_version: u32, sequence: u64) -> Self {
-        LabelMessage {
-            query_id: l.query_id,
+    pub fn encode(l: &Label, protocol_version: u32, sequence: u64) -> Result<Self, String> {
+        Ok(LabelMessage {
+            query: QueryMessage::encode(&l.query, protocol_version)?,
             sequence,
-            protocol_version,
+            stored_row: l.stored_row,
             answer: l.answer as u8,
-            reserved: [0; 3],
-        }
+            reserved: [0; 7],
+        })
+    }
+
+    pub fn protocol_version(&self) -> u32 {
+        self.query.protocol_version
     }
 
     pub fn decode(&self) -> Result<Label, String> {
@@ -267,9 +272,48 @@ impl LabelMessage {
             other => return Err(format!("unknown answer {other}")),
         };
         Ok(Label {
-            query_id: self.query_id,
+            query: self.query.decode()?,
             answer,
+            stored_row: self.stored_row,
         })
+    }
+}
+
+/// One evaluation (rollout worker 0 -> supervisor).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("huge.EvalMessage")]
+pub struct EvalMessage {
+    pub evaluation: u64,
+    pub episodes: u64,
+    pub success: f64,
+    pub distance: f64,
+    /// As in [`TrajectoryHeader::sequence`].
+    pub sequence: u64,
+    pub protocol_version: u32,
+    pub reserved: u32,
+}
+
+impl EvalMessage {
+    pub fn encode(e: &EvalRecord, protocol_version: u32, sequence: u64) -> Self {
+        EvalMessage {
+            evaluation: e.evaluation,
+            episodes: e.episodes,
+            success: e.success,
+            distance: e.distance,
+            sequence,
+            protocol_version,
+            reserved: 0,
+        }
+    }
+
+    pub fn decode(&self) -> EvalRecord {
+        EvalRecord {
+            evaluation: self.evaluation,
+            episodes: self.episodes,
+            success: self.success,
+            distance: self.distance,
+        }
     }
 }
 
@@ -286,7 +330,8 @@ mod tests {
             size_of::<QueryMessage>(),
             3 * 8 + 4 * 4 + 3 * 4 * MAX_QUERY_DIM
         );
-        assert_eq!(size_of::<LabelMessage>(), 2 * 8 + 4 + 4);
+        assert_eq!(size_of::<LabelMessage>(), size_of::<QueryMessage>() + 3 * 8);
+        assert_eq!(size_of::<EvalMessage>(), 5 * 8 + 4 + 4);
         assert_eq!(align_of::<TrajectoryHeader>(), 8);
     }
 
@@ -339,15 +384,23 @@ mod tests {
             Answer::TimedOut,
         ] {
             let l = Label {
-                query_id: 9,
+                query: q.clone(),
                 answer,
+                stored_row: 4,
             };
-            assert_eq!(LabelMessage::encode(&l, 1, 1).decode().unwrap(), l);
+            assert_eq!(LabelMessage::encode(&l, 1, 1).unwrap().decode().unwrap(), l);
         }
         let unknown = LabelMessage {
             answer: 4,
-            ..LabelMessage::default()
+            ..LabelMessage::encode(&Label::new(q.clone(), Answer::Left), 1, 1).unwrap()
         };
         assert!(unknown.decode().is_err());
+        let e = EvalRecord {
+            evaluation: 3,
+            episodes: 100,
+            success: 0.5,
+            distance: 0.25,
+        };
+        assert_eq!(EvalMessage::encode(&e, 1, 1).decode(), e);
     }
 }

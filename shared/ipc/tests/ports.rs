@@ -4,7 +4,8 @@ use std::time::{Duration, Instant};
 
 use huge_ipc::{cleanup_stale, leftover_files, IpcError, RunId, RunNode, Waiter};
 use huge_protocol::{
-    Answer, EpisodeKind, Label, Model, Query, Trajectory, WeightSnapshot, PROTOCOL_VERSION,
+    Answer, EpisodeKind, EvalRecord, Label, Model, Query, Trajectory, WeightSnapshot,
+    PROTOCOL_VERSION,
 };
 
 fn run_for(test: &str) -> RunId {
@@ -160,18 +161,37 @@ fn queries_beyond_sixty_four_unanswered_are_refused_at_once_and_labels_come_back
     let first = queries_in.receive().unwrap().unwrap();
     assert_eq!(first, query(0));
     labels_out
-        .publish(&Label {
-            query_id: first.id,
-            answer: Answer::Right,
-        })
+        .publish(&Label::new(first.clone(), Answer::Right))
         .unwrap();
     assert_eq!(
         labels_in.receive().unwrap(),
-        Some(Label {
-            query_id: 0,
-            answer: Answer::Right
-        })
+        Some(Label::new(query(0), Answer::Right))
     );
+}
+
+#[test]
+fn every_evaluation_record_reaches_the_supervisor_once_and_in_order() {
+    let run = run_for("evals");
+    let _guard = RunGuard(run.clone());
+    let supervisor = RunNode::join(&run, "supervisor").unwrap();
+    let worker = RunNode::join(&run, "rollout-0").unwrap();
+    let evals_in = supervisor.eval_subscriber().unwrap();
+    let evals_out = worker.eval_publisher().unwrap();
+    // Two evaluations before the reader looks: both arrive, not only the latest.
+    for evaluation in 1..=2 {
+        evals_out
+            .publish(&EvalRecord {
+                evaluation,
+                episodes: 50 * evaluation,
+                success: 0.5,
+                distance: 0.25,
+            })
+            .unwrap();
+    }
+    let got: Vec<u64> = std::iter::from_fn(|| evals_in.receive().unwrap())
+        .map(|e| e.evaluation)
+        .collect();
+    assert_eq!(got, [1, 2]);
 }
 
 #[test]
@@ -222,10 +242,7 @@ fn a_waiter_wakes_on_whichever_of_several_subscribers_is_notified_or_times_out()
     assert!(started.elapsed() >= Duration::from_millis(25));
 
     labels_out
-        .publish(&Label {
-            query_id: 1,
-            answer: Answer::DontKnow,
-        })
+        .publish(&Label::new(query(1), Answer::DontKnow))
         .unwrap();
     let wake = waiter
         .wait(&[&trajectories, &labels], Duration::from_secs(5))

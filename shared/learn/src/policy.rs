@@ -142,8 +142,7 @@ mod tests {
     }
 }
 
-/// The action space as the learner sees it (mirrors `huge_envs::ActionSpace` without the
-/// dependency).
+/// The action space as the policy sees it.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ActionKind {
     Discrete { n: usize },
@@ -151,6 +150,17 @@ pub enum ActionKind {
 }
 
 impl ActionKind {
+    /// The policy's view of an environment's action space.
+    pub fn of(space: &huge_envs::ActionSpace) -> ActionKind {
+        match space {
+            huge_envs::ActionSpace::Discrete { n } => ActionKind::Discrete { n: *n },
+            huge_envs::ActionSpace::Continuous { low, high } => ActionKind::Continuous {
+                low: low.clone(),
+                high: high.clone(),
+            },
+        }
+    }
+
     /// Floats per stored action.
     pub fn stored_dim(&self) -> usize {
         match self {

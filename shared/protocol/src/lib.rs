@@ -6,10 +6,11 @@
 //! learner --WeightSnapshot(Policy)--> rollout
 //! selector trainer --WeightSnapshot(Selector)--> rollout
 //! selector trainer --Query--> labeller --Label--> selector trainer
+//! rollout worker 0 --EvalRecord--> supervisor
 //! ```
 
 /// Bumped whenever the layout or meaning of a message changes; peers refuse a mismatch.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Why an episode was run; the learner trains on all kinds, evaluation never feeds the selector.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -156,10 +157,38 @@ impl Answer {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// A labeller's answer to a query, with the query itself: whatever incarnation of the
+/// selector trainer receives it, the label is a whole training example.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Label {
-    pub query_id: u64,
+    pub query: Query,
     pub answer: Answer,
+    /// The label database's row of this answer (people's answers are stored before they are
+    /// sent); 0 when it is not stored. A trainer that read the database up to row R at its
+    /// start already has every answer of a row <= R.
+    pub stored_row: u64,
+}
+
+impl Label {
+    pub fn new(query: Query, answer: Answer) -> Label {
+        Label {
+            query,
+            answer,
+            stored_row: 0,
+        }
+    }
+}
+
+/// One evaluation of the policy toward the task's goal, as the evaluator ran it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EvalRecord {
+    /// 1 for the run's first evaluation, +1 each.
+    pub evaluation: u64,
+    /// The run's episodes when it was run (all rollout workers).
+    pub episodes: u64,
+    /// Mean success and mean final oracle distance over the evaluation's episodes.
+    pub success: f64,
+    pub distance: f64,
 }
 
 #[cfg(test)]

@@ -180,7 +180,7 @@ fn an_answer_is_stored_with_its_context_and_published_once() {
     let published = wait_published(&f.handle, 1);
     assert_eq!(published.len(), 1);
     assert_eq!(
-        (published[0].query_id, published[0].answer),
+        (published[0].query.id, published[0].answer),
         (7, Answer::Left)
     );
     let rows = Store::open(&f.db).unwrap().all().unwrap();

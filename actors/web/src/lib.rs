@@ -42,7 +42,7 @@ pub mod transport;
 /// The durable label store (its own crate: the goal-selector trainer reads it back).
 pub use huge_labels as store;
 pub use huge_labels::{export, ExportFormat, LabelRecord, Store, StoredLabel, DB_FILE};
-pub use run::{check_bind, read_run_stats, run_id, serve, RunStats, ServeOptions};
+pub use run::{check_bind, read_run_stats, serve, RunStats, ServeOptions};
 pub use transport::{
     IpcTransport, MemoryHandle, MemoryTransport, Renderer, Transport, TransportFactory,
 };

@@ -120,8 +120,9 @@ pub fn frontier_selection(
 /// Reads `RUN_DIR/config.toml` and `RUN_DIR/checkpoints/replay.safetensors` and inspects
 /// the buffer with the run's environment.
 pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
-    let config = crate::run_dir::read_run_config(run_dir, &[])?;
-    let replay = run_dir.join("checkpoints").join("replay.safetensors");
+    let run = huge_runtime::RunDir::at(run_dir);
+    let config = run.read_config(&[])?;
+    let replay = run.checkpoint("replay");
     if !replay.exists() {
         bail!(
             "{}: no replay buffer yet (the learner of a multi-process run saves it every \
@@ -141,7 +142,7 @@ pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
     .with_context(|| format!("inspecting {}", run_dir.display()))?;
     let trajectories: Vec<&Trajectory> = buffer.iter().collect();
     let mut report = inspect(env.as_ref(), &trajectories);
-    let selector = run_dir.join("checkpoints").join("selector.safetensors");
+    let selector = run.checkpoint("selector");
     if config.run.algorithm == huge_config::Algorithm::Huge && selector.exists() {
         let mut net = huge_learn::selector::GoalSelector::new(
             spec.obs_dim,

@@ -1,7 +1,7 @@
 //! The HTTP side: axum routes, the token check, the pool and the store behind one lock.
 
 use crate::pool::{Incoming, Pool, Refusal};
-use crate::run::{read_run_stats, write_status, RunStats};
+use crate::run::{read_run_stats, RunStats};
 use crate::store::{answer_name, export_rows, parse_answer, ExportFormat, LabelRecord, Store};
 use crate::transport::{spawn_transport_thread, Renderer, TransportCounters, TransportFactory};
 use crate::{Stopper, WebOptions, MAX_BODY_BYTES};
@@ -16,6 +16,8 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use huge_envs::Env;
 use huge_protocol::{Answer, Label};
+use huge_runtime::status::{stop_requested, supervisor_gone, StatusWriter};
+use huge_runtime::{RunDir, WebLabellerStatus};
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::collections::HashMap;
@@ -150,7 +152,8 @@ pub(crate) struct Shared {
     stats: Mutex<RunStats>,
     counters: Arc<TransportCounters>,
     stopper: Stopper,
-    started_unix: f64,
+    /// The heartbeat's writer (made at the first beat).
+    status: Mutex<Option<StatusWriter>>,
     addr: SocketAddr,
 }
 
@@ -174,50 +177,39 @@ impl Shared {
     /// One heartbeat: sweep, the run's numbers, the status file, the stop file.
     fn beat(&self) {
         let now = Instant::now();
-        let snapshot = {
+        let status = {
             let mut inner = self.lock();
             inner.sweep(now, &self.options.run_id);
-            json!({
-                "labels": inner.published,
-                "answers": inner.answers,
-                "timed_out": inner.timed_out,
-                "pending": inner.pool.len(),
-                "leases": inner.pool.leases(),
-            })
+            WebLabellerStatus {
+                labels: inner.published,
+                answers: inner.answers,
+                timed_out: inner.timed_out,
+                queries: self.counters.queries.load(Relaxed),
+                published: self.counters.published.load(Relaxed),
+                pending_queries: inner.pool.len() as u64,
+                leases: inner.pool.leases() as u64,
+                port: self.addr.port(),
+            }
         };
         let Some(run_dir) = &self.options.run_dir else {
             return;
         };
+        let run = RunDir::at(run_dir);
         let stats = read_run_stats(run_dir);
         if let Ok(mut s) = self.stats.lock() {
             *s = stats;
         }
-        let counters = json!({
-            "labels": snapshot["labels"],
-            "answers": snapshot["answers"],
-            "timed_out": snapshot["timed_out"],
-            "queries": self.counters.queries.load(Relaxed),
-            "published": self.counters.published.load(Relaxed),
-        });
-        let values = json!({
-            "pending_queries": snapshot["pending"],
-            "leases": snapshot["leases"],
-            "port": self.addr.port(),
-        });
-        if let Err(e) = write_status(
-            run_dir,
-            &self.options.status_name,
-            self.started_unix,
-            counters,
-            values,
-        ) {
+        let mut writer = self.status.lock().unwrap_or_else(|p| p.into_inner());
+        let writer =
+            writer.get_or_insert_with(|| StatusWriter::new(&run, &self.options.status_name, 0));
+        if let Err(e) = writer.write(&status) {
             tracing::warn!("writing the status file: {e:#}");
         }
-        if run_dir.join("control").join("stop").exists() {
+        if stop_requested(&run, true) {
             tracing::info!("the run asked its labellers to stop");
             self.stopper.stop();
         }
-        if crate::run::supervisor_gone(run_dir) {
+        if supervisor_gone(&run) {
             tracing::info!("the run's supervisor is gone: nothing more will be asked");
             self.stopper.stop();
         }
@@ -274,7 +266,7 @@ impl Server {
             stats: Mutex::new(stats),
             counters: Arc::new(TransportCounters::default()),
             stopper,
-            started_unix: crate::run::now_unix(),
+            status: Mutex::new(None),
             addr,
         });
         Ok(Server {
@@ -590,7 +582,7 @@ async fn answer(
             run_id: shared.options.run_id.clone(),
         };
         // Durable first: the row is on disk before anyone hears of the label.
-        inner.store.insert(&record).map_err(|e| {
+        let row = inner.store.insert(&record).map_err(|e| {
             ApiError::internal(format!(
                 "could not store the label (nothing was published): {e:#}"
             ))
@@ -606,7 +598,13 @@ async fn answer(
         if accepted.publish {
             inner.published += 1;
             published = match &inner.labels {
-                Some(tx) => tx.send(Label { query_id, answer }).is_ok(),
+                Some(tx) => tx
+                    .send(Label {
+                        query: accepted.incoming.query.clone(),
+                        answer,
+                        stored_row: row as u64,
+                    })
+                    .is_ok(),
                 None => false,
             };
             if !published {

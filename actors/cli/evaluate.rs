@@ -8,6 +8,7 @@
 
 use anyhow::{bail, Context, Result};
 use huge_rollout::RolloutWorker;
+use huge_runtime::RunDir;
 use std::fmt;
 use std::path::Path;
 
@@ -32,7 +33,7 @@ pub struct Evaluation {
 #[derive(Clone, Debug)]
 pub struct EvalOptions<'a> {
     /// The weights of the latest evaluation that reached the success threshold
-    /// ([`crate::run_dir::SOLVED_POLICY`]) instead of the learner's latest.
+    /// ([`huge_runtime::run_dir::SOLVED_POLICY`]) instead of the learner's latest.
     pub solved: bool,
     /// `key=value` changes to the run's config (another goal, another start).
     pub overrides: &'a [String],
@@ -61,11 +62,12 @@ pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluat
     if episodes == 0 {
         bail!("--episodes 0: expected at least 1");
     }
-    let config = crate::run_dir::read_run_config(run_dir, overrides)?;
+    let run = RunDir::at(run_dir);
+    let config = run.read_config(overrides)?;
     let checkpoint = if solved {
-        crate::run_dir::solved_policy_path(run_dir)
+        run.solved_policy()
     } else {
-        run_dir.join("checkpoints").join("policy.safetensors")
+        run.checkpoint("policy")
     };
     if !checkpoint.exists() {
         if solved {

@@ -148,7 +148,10 @@ impl Transport for MemoryTransport {
         if let Some(f) = &mut self.on_publish {
             f(label);
         }
-        self.published.lock().expect("not poisoned").push(*label);
+        self.published
+            .lock()
+            .expect("not poisoned")
+            .push(label.clone());
         Ok(())
     }
 }

@@ -1,20 +1,19 @@
 //! `huge status runs/NAME`: the live actors, their rates, versions and restarts.
 
-use crate::status::{
-    now_unix, rate, read_actor_statuses, read_json, status_dir, ActorStatus, SupervisorStatus,
-};
 use anyhow::Result;
+use huge_runtime::status::{now_unix, rate, read_actor_statuses};
+use huge_runtime::{ActorStatus, RolloutStatus, RunDir, SupervisorStatus};
 use std::fmt::Write;
 use std::path::Path;
 use std::time::Duration;
 
 /// Reads the status files twice, `interval` apart, and renders one line per actor.
 pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
-    let before = read_actor_statuses(run_dir);
+    let run = RunDir::at(run_dir);
+    let before = read_actor_statuses(&run);
     std::thread::sleep(interval);
-    let after = read_actor_statuses(run_dir);
-    let supervisor: Option<SupervisorStatus> =
-        read_json(&status_dir(run_dir).join("supervisor.json")).ok();
+    let after = read_actor_statuses(&run);
+    let supervisor = SupervisorStatus::read(&run).ok();
     if after.is_empty() {
         anyhow::bail!(
             "{} has no actor status files: is it a multi-process run directory?",
@@ -51,12 +50,13 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
     );
     let policy_now = after
         .values()
-        .filter_map(|s| s.values.get("policy_version"))
-        .fold(0.0f64, |a, b| a.max(*b));
+        .filter_map(ActorStatus::policy_version)
+        .max()
+        .unwrap_or(0);
     for (name, now) in &after {
         let then = before.get(name).unwrap_or(now);
-        let fmt_rate = |key: &str| {
-            rate(then, now, key)
+        let fmt_rate = |counter: fn(&ActorStatus) -> Option<u64>| {
+            rate(then, now, counter)
                 .map(|r| format!("{r:.1}"))
                 .unwrap_or_else(|| "-".into())
         };
@@ -66,7 +66,7 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
             .map(|a| (a.state.clone(), a.restarts.to_string()))
             .unwrap_or_else(|| {
                 (
-                    if now_unix() - now.heartbeat_unix < 5.0 {
+                    if now_unix() - now.header.heartbeat_unix < 5.0 {
                         "alive".into()
                     } else {
                         "silent".into()
@@ -75,31 +75,25 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
                 )
             });
         let lag = now
-            .values
-            .get("policy_version")
-            .map(|v| format!("lag {:.0}", policy_now - v))
+            .policy_version()
+            .map(|v| format!("lag {}", policy_now.saturating_sub(v)))
             .unwrap_or_else(|| "-".into());
-        let dropped: u64 = now
-            .counters
-            .iter()
-            .filter(|(k, _)| k.starts_with("dropped"))
-            .map(|(_, v)| *v)
-            .sum();
+        let dropped = now.dropped();
         // Peak resident memory (VmHWM), as the actor last reported it.
         let peak = now
-            .values
-            .get("vm_hwm_bytes")
-            .map(|b| format!("{:.0}", b / (1024.0 * 1024.0)))
+            .header
+            .memory
+            .map(|m| format!("{:.0}", m.peak_bytes as f64 / (1024.0 * 1024.0)))
             .unwrap_or_else(|| "-".into());
         let _ = writeln!(
             out,
             "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8} {:>9}",
             name,
-            now.pid,
+            now.header.pid,
             state,
-            fmt_rate("env_steps"),
-            fmt_rate("updates"),
-            fmt_rate("labels"),
+            fmt_rate(ActorStatus::env_steps),
+            fmt_rate(ActorStatus::updates),
+            fmt_rate(ActorStatus::labels),
             lag,
             restarts,
             dropped,
@@ -110,7 +104,11 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
     if !queues.is_empty() {
         let _ = writeln!(out, "queues: {}", queues.join(", "));
     }
-    if let Some(line) = after.get("rollout-0").and_then(progress_line) {
+    if let Some(line) = after
+        .get("rollout-0")
+        .and_then(ActorStatus::rollout)
+        .and_then(progress_line)
+    {
         let _ = writeln!(out, "{line}");
     }
     Ok(out)
@@ -121,30 +119,28 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
 /// the closest any training state came to the goal. A frontier far ahead of the evaluations
 /// says exploration works and the policy lags; a go phase that ends at the frontier while the
 /// evaluations do not says the policy reaches the goals it trains toward but not the task's.
-fn progress_line(rollout: &ActorStatus) -> Option<String> {
-    let v = |key: &str| rollout.values.get(key).copied();
-    let eval = v("eval_distance")?;
+fn progress_line(rollout: &RolloutStatus) -> Option<String> {
+    let eval = rollout.eval_distance?;
     let mut line = format!(
         "oracle distance to the goal: last eval {eval:.3} (success {:.2})",
-        v("eval_success").unwrap_or(f64::NAN)
+        rollout.eval_success.unwrap_or(f64::NAN)
     );
-    if let Some(d) = v("frontier_goal_distance") {
+    if let Some(d) = rollout.frontier_goal_distance {
         let _ = write!(line, ", frontier goal {d:.3}");
     }
-    if let Some(d) = v("go_end_distance") {
+    if let Some(d) = rollout.go_end_distance {
         let _ = write!(line, ", go phase ends at {d:.3}");
     }
-    if let Some(d) = v("best_explored_distance") {
+    if let Some(d) = rollout.best_explored_distance {
         let _ = write!(line, ", best explored {d:.3}");
     }
     Some(line)
 }
 
 fn queue_depths(s: &ActorStatus) -> Vec<String> {
-    s.values
-        .iter()
-        .filter(|(k, _)| k.starts_with("queue_"))
-        .map(|(k, v)| format!("{} {}={v:.0}", s.name, &k[6..]))
+    s.queues()
+        .into_iter()
+        .map(|(name, depth)| format!("{} {name}={depth}", s.header.name))
         .collect()
 }
 
@@ -152,27 +148,16 @@ fn queue_depths(s: &ActorStatus) -> Vec<String> {
 mod tests {
     use super::*;
 
-    fn rollout(values: &[(&str, f64)]) -> ActorStatus {
-        ActorStatus {
-            name: "rollout-0".into(),
-            role: "rollout".into(),
-            pid: 1,
-            heartbeat_unix: 0.0,
-            started_unix: 0.0,
-            counters: Default::default(),
-            values: values.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
-        }
-    }
-
     #[test]
     fn the_progress_line_shows_the_frontier_beside_the_last_eval() {
-        let line = progress_line(&rollout(&[
-            ("eval_distance", 11.5),
-            ("eval_success", 0.0),
-            ("frontier_goal_distance", 2.25),
-            ("go_end_distance", 2.5),
-            ("best_explored_distance", 1.99),
-        ]))
+        let line = progress_line(&RolloutStatus {
+            eval_distance: Some(11.5),
+            eval_success: Some(0.0),
+            frontier_goal_distance: Some(2.25),
+            go_end_distance: Some(2.5),
+            best_explored_distance: Some(1.99),
+            ..Default::default()
+        })
         .unwrap();
         assert_eq!(
             line,
@@ -183,8 +168,12 @@ mod tests {
 
     #[test]
     fn there_is_no_progress_line_before_the_first_eval() {
-        assert_eq!(progress_line(&rollout(&[("policy_version", 3.0)])), None);
-        let line = progress_line(&rollout(&[("eval_distance", 3.0)])).unwrap();
+        assert_eq!(progress_line(&RolloutStatus::default()), None);
+        let line = progress_line(&RolloutStatus {
+            eval_distance: Some(3.0),
+            ..Default::default()
+        })
+        .unwrap();
         assert!(!line.contains("frontier"), "{line}");
     }
 }

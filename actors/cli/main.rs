@@ -4,9 +4,10 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use huge_config::RunConfig;
 use huge_report::MetricsRow;
+use huge_runtime::run_dir::default_run_name;
+use huge_runtime::RunDir;
 use huge_supervisor::lockstep::Progress;
-use huge_supervisor::run_dir::default_run_name;
-use huge_supervisor::{run_lockstep, RunDir};
+use huge_supervisor::run_lockstep;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -181,7 +182,7 @@ fn real_main() -> Result<()> {
         Command::Status { run_dir, interval } => {
             print!(
                 "{}",
-                huge_supervisor::status_view::render_status(
+                huge::status_view::render_status(
                     &run_dir,
                     std::time::Duration::from_secs_f64(interval.max(0.1))
                 )?
@@ -210,7 +211,7 @@ fn real_main() -> Result<()> {
                 };
                 huge_web::serve(&run_dir, options)
             } else {
-                huge_supervisor::attach::attach_labeller(&run_dir, &name, max_labels)
+                huge_labeller::process::attach(&RunDir::at(&run_dir), &name, max_labels)
             }
         }
         Command::Annotate {
@@ -244,7 +245,7 @@ fn real_main() -> Result<()> {
             run_dir,
             index,
             parent,
-        } => huge_supervisor::attach::run_actor(&role, &run_dir, index, parent),
+        } => huge::actor::run_actor(&role, &run_dir, index, parent),
         Command::Report { runs } => {
             let summaries = runs
                 .iter()
@@ -281,7 +282,7 @@ fn real_main() -> Result<()> {
             scale,
             overrides,
         } => {
-            let options = huge_supervisor::evaluate::EvalOptions {
+            let options = huge::evaluate::EvalOptions {
                 solved,
                 overrides: &overrides,
                 episodes,
@@ -289,12 +290,12 @@ fn real_main() -> Result<()> {
                 seed,
                 frames: frames.as_deref().map(|dir| (dir, scale)),
             };
-            let e = huge_supervisor::evaluate::evaluate_run(&run_dir, &options)?;
+            let e = huge::evaluate::evaluate_run(&run_dir, &options)?;
             print!("{e}");
             Ok(())
         }
         Command::Inspect { run_dir } => {
-            print!("{}", huge_supervisor::inspect::inspect_run(&run_dir)?);
+            print!("{}", huge::inspect::inspect_run(&run_dir)?);
             Ok(())
         }
         Command::Check { config, overrides } => {

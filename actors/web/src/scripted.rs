@@ -2,9 +2,7 @@
 //! HTTP interface a person's browser uses (`GET /api/next`, `POST /api/answer`). It tests the
 //! web path end to end and counts how many labels a run takes when every one comes through it.
 
-use crate::run::run_id;
 use anyhow::{bail, Context, Result};
-use huge_config::RunConfig;
 use serde_json::{json, Value};
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -56,8 +54,9 @@ const UNREACHABLE_FOR: Duration = Duration::from_secs(10);
 /// Answers by the oracle until the run stops (`control/stop`), the labeller goes away, or
 /// `max_labels` answers were given.
 pub fn annotate(run_dir: &Path, options: &ScriptedOptions) -> Result<ScriptedCounts> {
-    let config = RunConfig::load(&run_dir.join("config.toml"), &[])?;
-    run_id(run_dir)?; // a multi-process run, or a clear error
+    let run = huge_runtime::RunDir::at(run_dir);
+    let config = run.read_config(&[])?;
+    run.run_id()?; // a multi-process run, or a clear error
     let env = config.env.build();
     let base = base_url(&options.url)?;
     let agent: ureq::Agent = ureq::Agent::config_builder()
@@ -65,7 +64,7 @@ pub fn annotate(run_dir: &Path, options: &ScriptedOptions) -> Result<ScriptedCou
         .timeout_global(Some(Duration::from_secs(10)))
         .build()
         .into();
-    let stop_file = run_dir.join("control").join("stop");
+    let stop_file = run.stop_file();
     let mut counts = ScriptedCounts::default();
     let mut last_contact = Instant::now();
     let next_url = format!(

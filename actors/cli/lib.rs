@@ -1,0 +1,12 @@
+//! The `huge` command line's library: the offline tools that read a run directory after (or
+//! while) it runs, and the entry point of actor processes. `main.rs` parses and prints.
+//!
+//! - [`evaluate`]: `huge eval`, the saved policy toward the task's goal.
+//! - [`inspect`]: `huge inspect`, the learner's saved replay buffer read with the oracle.
+//! - [`status_view`]: `huge status`, the live actors of a pipeline run.
+//! - [`actor`]: `huge actor ROLE`, what the supervisor starts.
+
+pub mod actor;
+pub mod evaluate;
+pub mod inspect;
+pub mod status_view;

@@ -1,0 +1,191 @@
+//! A rollout worker's process in a pipeline run (`huge actor rollout --index I`): it runs
+//! training episodes and publishes them, paced so that it never runs more than one episode
+//! ahead of the learner's schedule; worker 0 also evaluates at the schedule's points and
+//! publishes each evaluation as a record.
+
+use crate::{EpisodeScore, RolloutWorker};
+use anyhow::Result;
+use huge_config::{RunConfig, Schedule};
+use huge_ipc::{RunNode, Waiter, WakeSource};
+use huge_protocol::{EvalRecord, Model};
+use huge_runtime::{role_seed, ActorRuntime, RolloutStatus, RunDir, SeedRole};
+use std::time::{Duration, Instant};
+
+/// A rollout worker that waits this long for a learner whose version does not move takes
+/// the learner for restarted and starts counting afresh from its version.
+const LEARNER_STALL: Duration = Duration::from_secs(5);
+
+/// Where worker 0 evaluates: at the schedule's points, counted in the run's episodes (this
+/// worker's times the number of workers), each point once, also across restarts.
+#[derive(Clone, Debug)]
+pub struct EvalClock {
+    workers: u64,
+    /// The run's episode count of the last evaluation.
+    evaluated_at: Option<u64>,
+}
+
+impl EvalClock {
+    /// `last_eval_episodes`: the run's episode count of an evaluation an earlier incarnation
+    /// already did at the point this one starts from.
+    pub fn new(workers: u64, last_eval_episodes: Option<u64>) -> EvalClock {
+        EvalClock {
+            workers: workers.max(1),
+            evaluated_at: last_eval_episodes,
+        }
+    }
+
+    /// True when an evaluation is due now that this worker has run `own_episodes`.
+    pub fn due(&mut self, schedule: &Schedule, own_episodes: u64) -> bool {
+        let run_episodes = own_episodes * self.workers;
+        let due = (run_episodes..run_episodes + self.workers).any(|e| schedule.evaluates_at(e))
+            && self.evaluated_at != Some(run_episodes);
+        if due {
+            self.evaluated_at = Some(run_episodes);
+        }
+        due
+    }
+}
+
+/// The run's evaluation (`eval.episodes` greedy episodes); weights that reach
+/// `run.success_threshold` are saved as the run's solved policy, before the learner moves on
+/// from them (its own checkpoint is its latest weights, and on a deterministic start a greedy
+/// policy's success can come and go within a few hundred updates). Lockstep and the rollout
+/// process both evaluate through it.
+pub fn evaluate_keeping_solved(
+    worker: &mut RolloutWorker,
+    config: &RunConfig,
+    run_dir: &RunDir,
+) -> Result<EpisodeScore> {
+    let score = worker.evaluate(config.eval.episodes);
+    if score.success >= config.run.success_threshold as f64 {
+        worker.save_policy_checkpoint(&run_dir.solved_policy())?;
+    }
+    Ok(score)
+}
+
+fn finite(v: f32) -> Option<f64> {
+    v.is_finite().then_some(v as f64)
+}
+
+pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>) -> Result<()> {
+    let run_dir = rt.run_dir().clone();
+    rt.status.index = index;
+    let seed = role_seed(config.seed, SeedRole::Rollout(index), rt.incarnation());
+    let guard = huge_learn::init_torch(seed, config.runtime.torch_threads);
+    let mut worker = RolloutWorker::new(index, config, seed);
+    drop(guard);
+    // A restarted worker keeps counting where it stopped: its totals are the run's budget.
+    worker.episodes = rt.status.episodes;
+    let node = RunNode::join(&run_dir.run_id()?, &format!("rollout-{index}"))?;
+    let policy = node.weight_subscriber(Model::Policy)?;
+    let selector = node.weight_subscriber(Model::Selector)?;
+    let trajectories = node.trajectory_publisher(config.rollout.horizon * 4)?;
+    let evals = (index == 0).then(|| node.eval_publisher()).transpose()?;
+    let waiter = Waiter::new()?;
+    let schedule = Schedule::of(config);
+    let workers = config.pipeline.rollout_workers as u64;
+    // A restarted worker 0 does not evaluate again a point its earlier incarnation did.
+    let resumed_at = rt.status.episodes * workers;
+    let mut clock = EvalClock::new(
+        workers,
+        (rt.status.evals >= schedule.evaluations_through(resumed_at)).then_some(resumed_at),
+    );
+    // Since when, and at which version, the learner has not moved while this worker waits.
+    let mut stall: Option<(Instant, u64)> = None;
+    // Episodes whose updates the learner is taken to owe (reset when it is forgiven).
+    let mut paced_from = 0u64;
+    // Returns true when new policy weights were loaded.
+    let load_latest = |worker: &mut RolloutWorker| -> Result<bool> {
+        let mut got_policy = false;
+        if let Some(v) = policy.receive_latest()? {
+            worker.load_weights(Model::Policy, v.version(), v.weights())?;
+            got_policy = true;
+        }
+        if let Some(v) = selector.receive_latest()? {
+            worker.load_weights(Model::Selector, v.version(), v.weights())?;
+        }
+        Ok(got_policy)
+    };
+    // Start once the learner's weights are in (every worker acts with the learner's network)
+    // and both consumers listen (a trajectory published to nobody would be lost).
+    let mut have_policy = false;
+    while !(have_policy && trajectories.consumers() >= 2) && !rt.should_stop() {
+        waiter.wait(
+            &[&policy as &dyn WakeSource],
+            Duration::from_millis(50).min(rt.until_next_beat().max(Duration::from_millis(1))),
+        )?;
+        have_policy |= load_latest(&mut worker)?;
+        rt.beat()?;
+    }
+    while !rt.should_stop() {
+        load_latest(&mut worker)?;
+        if let Some(evals) = &evals {
+            if clock.due(&schedule, worker.episodes) {
+                let score = evaluate_keeping_solved(&mut worker, config, &run_dir)?;
+                rt.status.evals += 1;
+                rt.status.eval_success = Some(score.success);
+                rt.status.eval_distance = Some(score.distance);
+                // The counters first: the supervisor reads them when the record arrives.
+                rt.beat_now()?;
+                evals.publish(&EvalRecord {
+                    evaluation: rt.status.evals,
+                    episodes: worker.episodes * workers,
+                    success: score.success,
+                    distance: score.distance,
+                })?;
+                tracing::info!(
+                    episodes = worker.episodes,
+                    success = score.success,
+                    distance = score.distance,
+                    frontier_goal_distance = worker.frontier_goal_distance(),
+                    best_explored_distance = worker.best_explored_distance(),
+                    go_end_distance = worker.go_end_distance(),
+                    "eval"
+                );
+            }
+        }
+        // Bounded ratio: wait while the learner is more than one episode behind the schedule.
+        let version = worker.versions().0;
+        let run_episodes = worker.episodes.saturating_sub(paced_from) * workers;
+        let owed = schedule.updates_owed(run_episodes.saturating_sub(workers));
+        if version < owed {
+            rt.status.waiting_for_learner = owed - version;
+            // A learner that makes no progress at all while we wait has lost the episodes
+            // it owes us (it restarted: what was sent to the dead one is gone, and its
+            // replay buffer starts where it was saved). Forgive the debt and go on with an
+            // episode rather than wait for ever.
+            let stalled = stall.get_or_insert((Instant::now(), version));
+            if stalled.1 != version {
+                *stalled = (Instant::now(), version);
+            }
+            if stalled.0.elapsed() < LEARNER_STALL {
+                waiter.wait(&[&policy as &dyn WakeSource], rt.until_next_beat())?;
+                rt.beat()?;
+                continue;
+            }
+            // Start over from the learner's version, with the slack a run starts with.
+            paced_from = worker.episodes.saturating_sub(
+                version / schedule.updates_per_episode.max(1) / workers + schedule.random_episodes,
+            );
+            rt.status.learner_resyncs += 1;
+        }
+        rt.status.waiting_for_learner = 0;
+        stall = None;
+        let t = worker.explore_episode();
+        trajectories.publish(&t)?;
+        rt.status.env_steps += t.len() as u64;
+        rt.status.episodes += 1;
+        let (pv, sv) = worker.versions();
+        rt.status.policy_version = pv;
+        rt.status.selector_version = sv;
+        rt.status.frontier_goal_distance = finite(worker.frontier_goal_distance());
+        rt.status.best_explored_distance = finite(worker.best_explored_distance());
+        rt.status.go_end_distance = finite(worker.go_end_distance());
+        let stats = trajectories.stats();
+        rt.status.sent_trajectories = stats.sent;
+        rt.status.waited_sends = stats.waited;
+        rt.status.dropped_trajectories = stats.undelivered;
+        rt.beat()?;
+    }
+    rt.beat_now()
+}
