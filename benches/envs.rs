@@ -108,7 +108,8 @@ fn bench_env(c: &mut Criterion, name: &str, mut env: Box<dyn Env>, horizon: usiz
 
 fn envs(c: &mut Criterion) {
     // Horizons of the configs (configs/*.toml), and of the paper's code for the others
-    // (shared/REFERENCE.md: kitchen 200, stacking 10, Bandu 12).
+    // (docs/PAPER.md, "Kitchen" and "Block stacking and Bandu": kitchen 200, stacking 10,
+    // Bandu 12).
     bench_env(c, "four_rooms", Box::new(FourRooms::default()), 70, false);
     bench_env(c, "maze", Box::new(Maze::default()), 250, false);
     bench_env(c, "pusher", Box::new(Pusher::default()), 150, false);

@@ -182,7 +182,8 @@ fn shipped(name: &str) -> RunConfig {
 
 #[test]
 fn each_shipped_benchmark_config_holds_the_schedule_of_the_original() {
-    // ../shared/REFERENCE.md (the kitchen's horizon: Table F.4, as its config says):
+    // docs/PAPER.md, one section per benchmark (the kitchen's horizon: Table F.4, as its config
+    // says):
     // (env, horizon, frontier start, growth, every, budget).
     let cases = [
         ("four_rooms", 70, 20, 10, 100, 400_000),

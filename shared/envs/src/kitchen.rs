@@ -51,8 +51,8 @@
 //! (1.45, within 1.0); targets come from the goal's joint values, thresholds and keys from the
 //! task. For the first task `i` (of `n = 3`) not done, or `i = n - 1` when all are:
 //! `|ee - key_i| + |joint_i - target_i| + bonus * (n - i - 1)` with `bonus = 5` (the paper's (5),
-//! REFERENCE.md). Success: the number of tasks done in order, up to the first that is not,
-//! divided by 3.
+//! docs/PAPER.md, "Kitchen"). Success: the number of tasks done in order, up to the first that
+//! is not, divided by 3.
 //!
 //! Stepping allocates inside rapier3d 0.36 only (its solver's per-physics-step scratch, new
 //! contacts, the modified-body list after the doors are put back on their joints), and `reset`
@@ -74,7 +74,8 @@ use crate::render::{
 use crate::validate::{finite, positive};
 use crate::{unit_clip, Action, ActionSpace, Env, EnvSpec, Rgb64};
 
-/// The paper's episode length for the kitchen (Table F.4; REFERENCE.md gives their code's 200).
+/// The paper's episode length for the kitchen (Table F.4; their code's is 200: docs/PAPER.md,
+/// "Kitchen").
 pub const KITCHEN_HORIZON: usize = 100;
 /// Number of actions (3 x 3 x 3 translations).
 pub const NUM_ACTIONS: usize = 27;

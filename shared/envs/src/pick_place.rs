@@ -37,10 +37,11 @@
 //! on the table, the next on it, ...). Goal heights belong to the task, not to the goal vector
 //! (which has no heights), so a relabelled goal is judged with the task's heights.
 //!
-//! Oracle (REFERENCE.md, the paper's (6) and (7)): for the first object `i` in stacking order
-//! not at its goal, `|ee - obj_i| + |obj_i - goal_i| + bonus * (n - i - 1)`; with all placed,
-//! the same for `i = n - 1`. Success: the number of objects at their goals counted in stacking
-//! order up to the first that is not, divided by `n`.
+//! Oracle (docs/PAPER.md, "Block stacking and Bandu"; the paper's (6) and (7)): for the first
+//! object `i` in stacking order not at its goal,
+//! `|ee - obj_i| + |obj_i - goal_i| + bonus * (n - i - 1)`; with all placed, the same for
+//! `i = n - 1`. Success: the number of objects at their goals counted in stacking order up to
+//! the first that is not, divided by `n`.
 //!
 //! # Simplifications
 //! - Orientation is not observed (as in the original) and a place always sets the object
@@ -203,16 +204,19 @@ pick_place_params! {
     /// The end-effector part of the final goal. Stacking: the stack's goal (the original's
     /// first-stacked object's goal). Bandu: the hand's start, a bare spot, so that the finished
     /// castle with the hand there is a state the hand can reach (a pick over bare table after
-    /// the last place) and stay in; over the castle it could only end by placing (RESULTS.md).
+    /// the last place) and stay in; over the castle it could only end by placing
+    /// (docs/RESULTS.md, Bandu).
     goal_ee: [f32; 2],
     /// The action box: actions are clipped to `[action_low, action_high]`.
     action_low: [f32; 2],
     action_high: [f32; 2],
-    /// An object is at its goal within this `(x, y)` distance (REFERENCE: 0.02).
+    /// An object is at its goal within this `(x, y)` distance (docs/PAPER.md, "Block stacking and
+    /// Bandu": 0.02).
     goal_threshold: f32,
     /// ... and within this of its goal height.
     height_tolerance: f32,
-    /// The oracle's bonus per object still to place (REFERENCE: 1).
+    /// The oracle's bonus per object still to place (1 here; the original's is the number of
+    /// objects: docs/PAPER.md, "Departures").
     bonus: f32,
     /// The suction cup's reach around the action point.
     suction_radius: f32,

@@ -439,8 +439,8 @@ impl Pusher {
         }
     }
 
-    /// The oracle's puck path length from `puck` to `goal_puck` around the walls (REFERENCE,
-    /// "Pusher with two walls"): straight once past `s1`'s x, through `s1` between the walls,
+    /// The oracle's puck path length from `puck` to `goal_puck` around the walls (docs/PAPER.md,
+    /// "Pusher"): straight once past `s1`'s x, through `s1` between the walls,
     /// through `s0` and `s1` before the first wall.
     pub fn puck_path_length(&self, puck: [f32; 2], goal_puck: [f32; 2]) -> f32 {
         let [s0, s1] = self.params.subgoals;

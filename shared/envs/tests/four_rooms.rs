@@ -239,7 +239,8 @@ fn a_scripted_path_reaches_the_goal_through_three_doors() {
 fn the_oracle_matches_hand_computed_values() {
     let env = FourRooms::default();
     let g = [0.25, 0.25];
-    // REFERENCE.md's formulas for a goal in the top-right room, computed by hand (Python).
+    // The formulas of docs/PAPER.md, "Four Rooms", for a goal in the top-right room, computed by
+    // hand (Python).
     let cases = [
         ([0.4, -0.4], 1.515_789_7),  // bottom-right: |a-d0| + 2 dd + |g-d2|
         ([-0.4, -0.2], 0.902_821_8), // bottom-left: |a-d1| + dd + |g-d2|

@@ -6,7 +6,7 @@ use huge_envs::{Action, ActionSpace, Env, Rgb64, RENDER_SIZE};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// The stacking goal of every block (REFERENCE.md).
+/// The stacking goal of every block (docs/PAPER.md, "Block stacking and Bandu").
 const GOAL: [f32; 2] = [0.653125, 0.18125];
 /// Stacking starts: red, green, blue (stacking order).
 const RED_START: [f32; 2] = [0.5, 0.2];

@@ -224,7 +224,8 @@ fn the_puck_moves_only_when_pushed_and_does_not_slide_on() {
 fn the_oracle_matches_hand_computed_values() {
     let env = Pusher::default();
     let g = env.final_goal().to_vec();
-    // REFERENCE.md's formula, computed by hand (Python): s0 = (-0.1, 0.7), s1 = (0.1, 0.5).
+    // The formula of docs/PAPER.md, "Pusher", computed by hand (Python): s0 = (-0.1, 0.7),
+    // s1 = (0.1, 0.5).
     let cases = [
         // Start: puck left of the first wall: |p-s0| + |s0-s1| + |s1-g| + |p-h|.
         ([-0.35, 0.45, -0.15, 0.55], 0.776_366_8),
