@@ -199,6 +199,87 @@ fn one_component() -> usize {
 /// Most Gaussians of a continuous policy (mirrors `huge_learn::policy::MAX_MIXTURE_COMPONENTS`).
 pub const MAX_ACTION_MIXTURE: usize = 8;
 
+// The largest values `validate` accepts. Each is far above anything a shipped config uses (the
+// number in brackets) and below what would break a run later: an allocation that aborts, a
+// counter that overflows, a `Duration` that panics, a topic that cannot hold the processes.
+
+/// Most rollout workers (`pipeline.rollout_workers`; shipped: 1). Each worker publishes on the
+/// trajectory topic and subscribes to both weight topics. This mirrors huge-ipc's private topic
+/// settings (`Topic::settings` in shared/ipc/src/run.rs): `Topic::Trajectories` has
+/// `max_publishers: 16` and `Topic::Weights(_)` has `max_subscribers: 16`, and their event
+/// services have `MAX_EVENT_PORTS = 16` notifiers and listeners (shared/ipc/src/port.rs).
+/// Change them together.
+pub const MAX_ROLLOUT_WORKERS: usize = 16;
+
+/// Most queries asked in one label round (`labels.per_round`; shipped: 20). The query topic
+/// holds 64 unanswered queries per labeller and refuses the rest at once (mirrors
+/// `Topic::Queries`' `subscriber_buffer: 64` in shared/ipc/src/run.rs; the labels topic holds
+/// 256, more than a round can answer). Change them together.
+pub const MAX_QUERIES_PER_ROUND: usize = 64;
+
+/// Most environment steps in a budget (`run.timesteps`; shipped: up to 2e7; benches use 1e9 as
+/// "until stopped").
+pub const MAX_TIMESTEPS: u64 = 1_000_000_000_000;
+
+/// Longest episode (`rollout.horizon`; shipped: up to 250). Also the most for
+/// `rollout.frontier_start` and `rollout.frontier_growth` (a larger value means the horizon).
+pub const MAX_HORIZON: usize = 10_000;
+
+/// Largest minibatch (`learner.batch_size`, `selector.batch_size`; shipped: 100 and 64).
+pub const MAX_BATCH_SIZE: usize = 65_536;
+
+/// Widest hidden layer (`learner.hidden`, `selector.hidden`; shipped: 600).
+pub const MAX_HIDDEN_WIDTH: i64 = 4_096;
+
+/// Most hidden layers (`learner.hidden`, `selector.hidden`; shipped: 4).
+pub const MAX_HIDDEN_LAYERS: usize = 16;
+
+/// Most trajectories kept in memory (`learner.replay_trajectories`, which is allocated up
+/// front, `rollout.candidate_last_trajectories`, `labels.from_last_trajectories`; shipped: 1000
+/// and 20).
+pub const MAX_TRAJECTORIES_KEPT: usize = 1_000_000;
+
+/// Most steps the replay buffer may hold: `learner.replay_trajectories` x `rollout.horizon`
+/// (shipped: 250 000). About 8 GB at 20 floats a step.
+pub const MAX_REPLAY_STEPS: usize = 100_000_000;
+
+/// Most comparisons the goal selector keeps (`selector.comparisons`; shipped: 1000).
+pub const MAX_COMPARISONS: usize = 1_000_000;
+
+/// Most candidate goals scored per choice (`rollout.goal_candidates`; shipped: up to 1000).
+pub const MAX_GOAL_CANDIDATES: usize = 100_000;
+
+/// Most optimiser steps in one go (`learner.updates_per_episode`, `selector.steps_per_round`;
+/// shipped: up to 400).
+pub const MAX_STEPS_PER_ROUND: usize = 100_000;
+
+/// Most policy updates per env step (`pipeline.updates_per_step`; shipped: up to 10).
+pub const MAX_UPDATES_PER_STEP: f64 = 1_000.0;
+
+/// Most updates between two policy snapshots (`pipeline.snapshot_every_updates`; shipped: 100).
+/// The learner's heartbeat waits for a whole chunk: a long one would count it as hung.
+pub const MAX_SNAPSHOT_EVERY_UPDATES: u64 = 10_000;
+
+/// Largest learning rate (`learner.learning_rate`, `selector.learning_rate`; shipped: 1e-3).
+pub const MAX_LEARNING_RATE: f64 = 1.0;
+
+/// Most evaluation episodes per evaluation (`eval.episodes`; shipped: 5).
+pub const MAX_EVAL_EPISODES: usize = 10_000;
+
+/// Most libtorch threads per process (`runtime.torch_threads`; shipped: 1).
+pub const MAX_TORCH_THREADS: i32 = 256;
+
+/// Longest time any `*_s` or `*_seconds` key may give, one week (shipped: up to 60 s). Also the
+/// longest restart back-off, `backoff_s x 2^(max_restarts - 1)`. Beyond about 1.8e19 s a
+/// `Duration` cannot hold it at all.
+pub const MAX_SECONDS: f64 = 7.0 * 24.0 * 3600.0;
+
+/// Shortest heartbeat (`pipeline.heartbeat_s`; shipped: 0.5): every beat writes a status file.
+pub const MIN_HEARTBEAT_S: f64 = 0.01;
+
+/// Most restarts per window (`pipeline.*_restart.max_restarts`; shipped: 5).
+pub const MAX_RESTARTS: u32 = 1_000;
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SelectorConfig {
@@ -366,6 +447,12 @@ impl RunConfig {
         for text in overrides {
             apply_override(&mut table, text)?;
         }
+        // `nan` and `inf` are TOML: refuse them wherever they are, env parameters included.
+        validate::finite_floats(&table).map_err(|(key, message)| ConfigError::Key {
+            file: file.to_owned(),
+            key,
+            message,
+        })?;
         let config: RunConfig = serde_path_to_error::deserialize(toml::Value::Table(table))
             .map_err(|e| {
                 let key = e.path().to_string();
@@ -387,175 +474,6 @@ impl RunConfig {
                 message,
             })?;
         Ok(config)
-    }
-
-    /// Range checks the types cannot express. Returns the offending key and what was expected.
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        fn at_least<T: PartialOrd + std::fmt::Display>(
-            key: &str,
-            value: T,
-            min: T,
-        ) -> Result<(), (String, String)> {
-            if value >= min {
-                Ok(())
-            } else {
-                Err((
-                    key.into(),
-                    format!("expected a value >= {min}, got {value}"),
-                ))
-            }
-        }
-        fn probability(key: &str, value: f64) -> Result<(), (String, String)> {
-            if (0.0..=1.0).contains(&value) {
-                Ok(())
-            } else {
-                Err((
-                    key.into(),
-                    format!("expected a probability in [0, 1], got {value}"),
-                ))
-            }
-        }
-        fn positive(key: &str, value: f64) -> Result<(), (String, String)> {
-            if value > 0.0 && value.is_finite() {
-                Ok(())
-            } else {
-                Err((
-                    key.into(),
-                    format!("expected a finite value > 0, got {value}"),
-                ))
-            }
-        }
-        fn widths(key: &str, hidden: &[i64]) -> Result<(), (String, String)> {
-            if hidden.iter().all(|w| *w >= 1) {
-                Ok(())
-            } else {
-                Err((
-                    key.into(),
-                    format!("expected layer widths >= 1, got {hidden:?}"),
-                ))
-            }
-        }
-        let checked = match &self.env {
-            EnvConfig::FourRooms(p) => p.validate(),
-            EnvConfig::Maze(p) => p.validate(),
-            EnvConfig::Pusher(p) => p.validate(),
-            EnvConfig::Kitchen(p) => p.validate(),
-            EnvConfig::BlockStacking(p) => p.validate(),
-            EnvConfig::Bandu(p) => p.validate(),
-        };
-        checked.map_err(|e| match e.split_once(": ") {
-            Some((field, message)) => (format!("env.{field}"), message.to_owned()),
-            None => ("env".to_owned(), e),
-        })?;
-        at_least("run.timesteps", self.run.timesteps, 1)?;
-        probability("run.success_threshold", self.run.success_threshold as f64)?;
-        let r = &self.rollout;
-        at_least("rollout.horizon", r.horizon, 1)?;
-        at_least("rollout.frontier_start", r.frontier_start, 1)?;
-        at_least("rollout.frontier_every", r.frontier_every, 1)?;
-        if r.explore_length > r.horizon {
-            return Err((
-                "rollout.explore_length".into(),
-                format!(
-                    "expected at most rollout.horizon ({}), got {}",
-                    r.horizon, r.explore_length
-                ),
-            ));
-        }
-        probability("rollout.repeat_action_prob", r.repeat_action_prob)?;
-        at_least("rollout.stop_window", r.stop_window, 1)?;
-        at_least("rollout.stop_radius", r.stop_radius, 0.0)?;
-        at_least("rollout.goal_every", r.goal_every, 1)?;
-        at_least("rollout.goal_candidates", r.goal_candidates, 1)?;
-        at_least("rollout.candidate_last_steps", r.candidate_last_steps, 1)?;
-        at_least(
-            "rollout.candidate_last_trajectories",
-            r.candidate_last_trajectories,
-            1,
-        )?;
-        probability("rollout.greedy_prob", r.greedy_prob)?;
-        probability("rollout.final_goal_prob", r.final_goal_prob)?;
-        positive("rollout.temperature", r.temperature as f64)?;
-        let l = &self.learner;
-        widths("learner.hidden", &l.hidden)?;
-        positive("learner.learning_rate", l.learning_rate)?;
-        at_least("learner.batch_size", l.batch_size, 1)?;
-        positive("learner.max_grad_norm", l.max_grad_norm)?;
-        at_least("learner.replay_trajectories", l.replay_trajectories, 1)?;
-        at_least("learner.action_mixture", l.action_mixture, 1)?;
-        if l.action_mixture > MAX_ACTION_MIXTURE {
-            return Err((
-                "learner.action_mixture".into(),
-                format!(
-                    "expected at most {MAX_ACTION_MIXTURE} components, got {}",
-                    l.action_mixture
-                ),
-            ));
-        }
-        let s = &self.selector;
-        widths("selector.hidden", &s.hidden)?;
-        positive("selector.learning_rate", s.learning_rate)?;
-        at_least("selector.batch_size", s.batch_size, 1)?;
-        positive("selector.max_grad_norm", s.max_grad_norm)?;
-        at_least("selector.comparisons", s.comparisons, 1)?;
-        probability("selector.validation_fraction", s.validation_fraction)?;
-        let b = &self.labels;
-        at_least("labels.every_episodes", b.every_episodes, 1)?;
-        at_least("labels.from_last_trajectories", b.from_last_trajectories, 1)?;
-        at_least("labels.from_last_steps", b.from_last_steps, 1)?;
-        at_least("labels.noise_std", b.noise_std, 0.0)?;
-        at_least("labels.min_difference", b.min_difference, 0.0)?;
-        at_least("labels.every_seconds", b.every_seconds, 0.0)?;
-        if let Some(path) = &b.replay_from {
-            if !path.is_file() {
-                return Err((
-                    "labels.replay_from".into(),
-                    format!(
-                        "expected a label database (runs/NAME/labels.sqlite), but {} is not a file",
-                        path.display()
-                    ),
-                ));
-            }
-        }
-        at_least("eval.every_episodes", self.eval.every_episodes, 1)?;
-        at_least("eval.episodes", self.eval.episodes, 1)?;
-        let p = &self.pipeline;
-        at_least("pipeline.rollout_workers", p.rollout_workers, 1)?;
-        at_least("pipeline.updates_per_step", p.updates_per_step, 0.0)?;
-        at_least(
-            "pipeline.snapshot_every_updates",
-            p.snapshot_every_updates,
-            1,
-        )?;
-        positive("pipeline.query_timeout_s", p.query_timeout_s)?;
-        positive("pipeline.heartbeat_s", p.heartbeat_s)?;
-        if !(p.hung_after_s > p.heartbeat_s) {
-            return Err((
-                "pipeline.hung_after_s".into(),
-                format!(
-                    "expected more than pipeline.heartbeat_s ({}), got {}: every actor would count as hung",
-                    p.heartbeat_s, p.hung_after_s
-                ),
-            ));
-        }
-        at_least("pipeline.grace_s", p.grace_s, 0.0)?;
-        positive("pipeline.checkpoint_every_s", p.checkpoint_every_s)?;
-        for (key, r) in [
-            ("pipeline.rollout_restart", &p.rollout_restart),
-            ("pipeline.learner_restart", &p.learner_restart),
-            ("pipeline.selector_restart", &p.selector_restart),
-            ("pipeline.labeller_restart", &p.labeller_restart),
-        ] {
-            positive(&format!("{key}.window_s"), r.window_s)?;
-            at_least(&format!("{key}.backoff_s"), r.backoff_s, 0.0)?;
-        }
-        at_least("runtime.torch_threads", self.runtime.torch_threads, 1)?;
-        at_least(
-            "runtime.checkpoint_every_episodes",
-            self.runtime.checkpoint_every_episodes,
-            1,
-        )?;
-        Ok(())
     }
 
     /// The resolved config as TOML (written into the run directory).
@@ -602,6 +520,8 @@ fn apply_override(table: &mut toml::Table, text: &str) -> Result<(), ConfigError
     node.insert(parts[parts.len() - 1].to_owned(), value);
     Ok(())
 }
+
+mod validate;
 
 #[cfg(test)]
 mod tests;

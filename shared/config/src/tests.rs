@@ -236,3 +236,303 @@ fn a_bad_mixture_size_is_refused_naming_the_key() {
     let unset = parse(&paper_config(), &[]).unwrap();
     assert_eq!(unset.learner.action_mixture, 1, "the default: one Gaussian");
 }
+
+/// The error of `set` on the paper's config, as `huge check` prints it.
+fn refusal(set: &str) -> String {
+    parse(&paper_config(), &[set]).expect_err(set).to_string()
+}
+
+#[test]
+fn every_config_in_the_configs_folder_is_valid() {
+    let dir = format!("{}/../../configs", env!("CARGO_MANIFEST_DIR"));
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            RunConfig::load(&path, &[]).unwrap_or_else(|e| panic!("{e}"));
+            seen += 1;
+        }
+    }
+    assert!(seen >= 6, "only {seen} configs in {dir}");
+}
+
+#[test]
+fn a_non_finite_number_is_refused_wherever_it_is_naming_the_key_and_the_value() {
+    for (set, key, value) in [
+        ("pipeline.grace_s=inf", "pipeline.grace_s", "inf"),
+        (
+            "pipeline.learner_restart.backoff_s=inf",
+            "pipeline.learner_restart.backoff_s",
+            "inf",
+        ),
+        (
+            "pipeline.rollout_restart={ backoff_s = nan }",
+            "pipeline.rollout_restart.backoff_s",
+            "NaN",
+        ),
+        (
+            "pipeline.updates_per_step=-inf",
+            "pipeline.updates_per_step",
+            "-inf",
+        ),
+        ("rollout.temperature=nan", "rollout.temperature", "NaN"),
+        ("rollout.greedy_prob=nan", "rollout.greedy_prob", "NaN"),
+        ("run.success_threshold=nan", "run.success_threshold", "NaN"),
+        ("labels.every_seconds=nan", "labels.every_seconds", "NaN"),
+        ("learner.learning_rate=inf", "learner.learning_rate", "inf"),
+        ("env.step_size=inf", "env.step_size", "inf"),
+        ("env.goal=[0.25, nan]", "env.goal[1]", "NaN"),
+    ] {
+        let err = refusal(set);
+        assert!(err.contains("configs/four_rooms.toml"), "{set}: {err}");
+        assert!(err.contains(&format!("`{key}`")), "{set}: {err}");
+        assert!(
+            err.contains(value) && err.contains("finite"),
+            "{set}: {err}"
+        );
+    }
+}
+
+#[test]
+fn a_number_too_large_for_a_single_precision_key_is_refused_as_not_finite() {
+    // 1e39 is a finite f64 but becomes inf as the f32 that `rollout.temperature` is.
+    let err = refusal("rollout.temperature=1e39");
+    assert!(
+        err.contains("rollout.temperature") && err.contains("finite"),
+        "{err}"
+    );
+}
+
+#[test]
+fn an_absurd_size_is_refused_with_the_largest_allowed() {
+    for (set, key, largest) in [
+        (
+            "learner.batch_size=100000000000",
+            "learner.batch_size",
+            "65536",
+        ),
+        ("selector.batch_size=65537", "selector.batch_size", "65536"),
+        ("learner.hidden=[400, 100000]", "learner.hidden", "4096"),
+        (
+            "selector.hidden=[8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8]",
+            "selector.hidden",
+            "16",
+        ),
+        (
+            "learner.replay_trajectories=1000001",
+            "learner.replay_trajectories",
+            "1000000",
+        ),
+        (
+            "selector.comparisons=2000000",
+            "selector.comparisons",
+            "1000000",
+        ),
+        (
+            "rollout.goal_candidates=100001",
+            "rollout.goal_candidates",
+            "100000",
+        ),
+        ("rollout.horizon=10001", "rollout.horizon", "10000"),
+        (
+            "rollout.frontier_growth=1000000000000",
+            "rollout.frontier_growth",
+            "10000",
+        ),
+        (
+            "run.timesteps=1000000000001",
+            "run.timesteps",
+            "1000000000000",
+        ),
+        (
+            "learner.updates_per_episode=100001",
+            "learner.updates_per_episode",
+            "100000",
+        ),
+        (
+            "selector.steps_per_round=1000000",
+            "selector.steps_per_round",
+            "100000",
+        ),
+        (
+            "pipeline.snapshot_every_updates=10001",
+            "pipeline.snapshot_every_updates",
+            "10000",
+        ),
+        (
+            "pipeline.updates_per_step=1001",
+            "pipeline.updates_per_step",
+            "1000",
+        ),
+        ("eval.episodes=10001", "eval.episodes", "10000"),
+        ("runtime.torch_threads=257", "runtime.torch_threads", "256"),
+        ("learner.learning_rate=2", "learner.learning_rate", "1"),
+    ] {
+        let err = refusal(set);
+        let given = set.split_once('=').unwrap().1;
+        assert!(err.contains(&format!("`{key}`")), "{set}: {err}");
+        assert!(err.contains(largest), "{set}: {err}");
+        assert!(
+            err.contains(given) || key.ends_with("hidden"),
+            "{set}: {err}"
+        );
+    }
+    for ok in [
+        "learner.batch_size=65536",
+        "learner.hidden=[4096]",
+        "learner.replay_trajectories=1000000",
+        "run.timesteps=1000000000",
+        "learner.learning_rate=1",
+    ] {
+        parse(&paper_config(), &[ok]).unwrap_or_else(|e| panic!("{ok}: {e}"));
+    }
+}
+
+#[test]
+fn a_replay_buffer_of_more_steps_than_allowed_is_refused_naming_both_keys() {
+    let text = paper_config();
+    // A million 70-step trajectories fit (7e7 steps); a million of 250 do not.
+    parse(&text, &["learner.replay_trajectories=1000000"]).unwrap();
+    let err = parse(
+        &text,
+        &["learner.replay_trajectories=1000000", "rollout.horizon=250"],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("`learner.replay_trajectories`"), "{err}");
+    assert!(
+        err.contains("rollout.horizon") && err.contains("100000000"),
+        "{err}"
+    );
+    assert!(err.contains("1000000 x 250 = 250000000"), "{err}");
+}
+
+#[test]
+fn more_rollout_workers_than_the_trajectory_topic_holds_are_refused() {
+    let err = refusal("pipeline.rollout_workers=100");
+    assert!(err.contains("pipeline.rollout_workers"), "{err}");
+    assert!(err.contains("<= 16") && err.contains("100"), "{err}");
+    assert!(err.contains("topic"), "says why: {err}");
+    assert!(refusal("pipeline.rollout_workers=17").contains("<= 16"));
+    let c = parse(&paper_config(), &["pipeline.rollout_workers=16"]).unwrap();
+    assert_eq!(c.pipeline.rollout_workers, MAX_ROLLOUT_WORKERS);
+}
+
+#[test]
+fn more_queries_per_round_than_the_query_topic_holds_are_refused() {
+    let err = refusal("labels.per_round=1000");
+    assert!(err.contains("labels.per_round"), "{err}");
+    assert!(err.contains("<= 64") && err.contains("1000"), "{err}");
+    assert!(refusal("labels.per_round=65").contains("<= 64"));
+    let c = parse(&paper_config(), &["labels.per_round=64"]).unwrap();
+    assert_eq!(c.labels.per_round, MAX_QUERIES_PER_ROUND);
+    parse(&paper_config(), &["labels.per_round=0"]).expect("no queries: allowed");
+}
+
+#[test]
+fn a_probability_outside_zero_to_one_is_refused() {
+    for set in [
+        "rollout.greedy_prob=-0.1",
+        "rollout.final_goal_prob=1.01",
+        "run.success_threshold=2",
+        "selector.validation_fraction=-0.5",
+    ] {
+        let key = set.split_once('=').unwrap().0;
+        assert!(refusal(set).contains(key), "{set}");
+    }
+}
+
+#[test]
+fn holding_every_comparison_out_of_training_is_refused() {
+    let err = refusal("selector.validation_fraction=1");
+    assert!(
+        err.contains("selector.validation_fraction") && err.contains("[0, 1)"),
+        "{err}"
+    );
+    parse(&paper_config(), &["selector.validation_fraction=0"]).unwrap();
+}
+
+#[test]
+fn a_negative_or_endless_time_is_refused() {
+    for (set, key) in [
+        ("pipeline.grace_s=-1", "pipeline.grace_s"),
+        (
+            "pipeline.learner_restart.backoff_s=-0.1",
+            "pipeline.learner_restart.backoff_s",
+        ),
+        ("pipeline.query_timeout_s=0", "pipeline.query_timeout_s"),
+        ("pipeline.query_timeout_s=-3", "pipeline.query_timeout_s"),
+        // Past about 1.8e19 s a Duration cannot hold it: the actor would panic at start.
+        ("labels.every_seconds=1e300", "labels.every_seconds"),
+        (
+            "pipeline.checkpoint_every_s=1e9",
+            "pipeline.checkpoint_every_s",
+        ),
+        ("pipeline.hung_after_s=1e20", "pipeline.hung_after_s"),
+        (
+            "pipeline.selector_restart.window_s=0",
+            "pipeline.selector_restart.window_s",
+        ),
+    ] {
+        let err = refusal(set);
+        assert!(err.contains(&format!("`{key}`")), "{set}: {err}");
+        assert!(
+            err.contains("finite value"),
+            "says what is allowed: {set}: {err}"
+        );
+    }
+    let week = parse(&paper_config(), &["pipeline.query_timeout_s=604800"]).unwrap();
+    assert_eq!(week.pipeline.query_timeout_s, MAX_SECONDS);
+}
+
+#[test]
+fn a_heartbeat_of_zero_or_a_hang_at_or_below_it_is_refused() {
+    assert!(refusal("pipeline.heartbeat_s=0").contains("pipeline.heartbeat_s"));
+    let err = refusal("pipeline.heartbeat_s=0.001");
+    assert!(err.contains(">= 0.01"), "{err}");
+    let err = refusal("pipeline.hung_after_s=0.5");
+    assert!(
+        err.contains("`pipeline.hung_after_s`") && err.contains("pipeline.heartbeat_s (0.5)"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_restart_back_off_that_would_double_past_a_week_is_refused() {
+    // 0.2 s doubled 999 times is about 1e300 s: the supervisor would panic on the Duration.
+    let err = refusal("pipeline.rollout_restart.max_restarts=1000");
+    assert!(
+        err.contains("`pipeline.rollout_restart.backoff_s`"),
+        "{err}"
+    );
+    assert!(
+        err.contains("pipeline.rollout_restart.max_restarts"),
+        "{err}"
+    );
+    assert!(err.contains("604800"), "{err}");
+    let err = refusal("pipeline.rollout_restart.max_restarts=1001");
+    assert!(err.contains("pipeline.rollout_restart.max_restarts") && err.contains("1000"));
+    // Without a back-off any number of restarts up to the most is fine.
+    parse(
+        &paper_config(),
+        &["pipeline.rollout_restart={ max_restarts = 1000, backoff_s = 0 }"],
+    )
+    .unwrap();
+    // 0.2 x 2^21 s is about 4.9 days; 2^22 would be 9.7.
+    parse(
+        &paper_config(),
+        &["pipeline.rollout_restart.max_restarts=22"],
+    )
+    .unwrap();
+    refusal("pipeline.rollout_restart.max_restarts=23");
+}
+
+#[test]
+fn a_refusal_names_the_file_the_key_the_value_and_what_is_allowed() {
+    let err = refusal("learner.batch_size=100000000000");
+    assert_eq!(
+        err,
+        "configs/four_rooms.toml: key `learner.batch_size`: expected a value >= 1 and \
+         <= 65536 (the largest minibatch), got 100000000000"
+    );
+}

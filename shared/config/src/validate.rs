@@ -1,0 +1,469 @@
+//! The range checks the types cannot express: every key of [`RunConfig`] is bounded here, by
+//! the constants of the crate root (`MAX_*`, `MIN_*`), each documented with what it protects.
+//!
+//! A refusal is `(key, message)`; the message says what is allowed and what was given.
+
+use super::*;
+use std::fmt::Display;
+
+type Checked = Result<(), (String, String)>;
+
+fn refuse(key: &str, message: String) -> Checked {
+    Err((key.to_owned(), message))
+}
+
+/// An integer `>= min`, and `<= max` where there is one (`why` says what it protects).
+fn count<T: PartialOrd + Display + Copy>(
+    key: &str,
+    value: T,
+    min: T,
+    max: Option<(T, &str)>,
+) -> Checked {
+    let fits = value >= min && max.is_none_or(|(max, _)| value <= max);
+    match max {
+        _ if fits => Ok(()),
+        Some((max, why)) => refuse(
+            key,
+            format!("expected a value >= {min} and <= {max} ({why}), got {value}"),
+        ),
+        None => refuse(key, format!("expected a value >= {min}, got {value}")),
+    }
+}
+
+/// Where a real number's range starts.
+#[derive(Clone, Copy)]
+enum Low {
+    AtLeast(f64),
+    Above(f64),
+}
+
+/// A finite number from `low`, and `<= max` where there is one.
+fn real(key: &str, value: f64, low: Low, max: Option<(f64, &str)>) -> Checked {
+    let above_low = match low {
+        Low::AtLeast(min) => value >= min,
+        Low::Above(min) => value > min,
+    };
+    if value.is_finite() && above_low && max.is_none_or(|(max, _)| value <= max) {
+        return Ok(());
+    }
+    let low = match low {
+        Low::AtLeast(min) => format!(">= {min}"),
+        Low::Above(min) => format!("> {min}"),
+    };
+    let range = match max {
+        Some((max, why)) => format!("a finite value {low} and <= {max} ({why})"),
+        None => format!("a finite value {low}"),
+    };
+    refuse(key, format!("expected {range}, got {value}"))
+}
+
+/// As [`real`] for an `f32` key: a TOML number beyond `f32::MAX` arrives as infinity.
+fn real32(key: &str, value: f32, low: Low, max: Option<(f64, &str)>) -> Checked {
+    if !value.is_finite() {
+        return refuse(
+            key,
+            format!(
+                "expected a finite 32-bit number (at most {:e} in size), got {value}",
+                f32::MAX
+            ),
+        );
+    }
+    real(key, value as f64, low, max)
+}
+
+fn probability(key: &str, value: f64) -> Checked {
+    if (0.0..=1.0).contains(&value) {
+        Ok(())
+    } else {
+        refuse(
+            key,
+            format!("expected a probability in [0, 1], got {value}"),
+        )
+    }
+}
+
+/// A time in seconds: finite, from `low`, at most [`MAX_SECONDS`].
+fn seconds(key: &str, value: f64, low: Low) -> Checked {
+    real(key, value, low, Some((MAX_SECONDS, "one week")))
+}
+
+fn widths(key: &str, hidden: &[i64]) -> Checked {
+    if hidden.len() > MAX_HIDDEN_LAYERS {
+        return refuse(
+            key,
+            format!(
+                "expected at most {MAX_HIDDEN_LAYERS} hidden layers, got {}",
+                hidden.len()
+            ),
+        );
+    }
+    if hidden.iter().all(|w| (1..=MAX_HIDDEN_WIDTH).contains(w)) {
+        Ok(())
+    } else {
+        refuse(
+            key,
+            format!("expected layer widths >= 1 and <= {MAX_HIDDEN_WIDTH}, got {hidden:?}"),
+        )
+    }
+}
+
+fn learning_rate(key: &str, value: f64) -> Checked {
+    real(
+        key,
+        value,
+        Low::Above(0.0),
+        Some((MAX_LEARNING_RATE, "the largest learning rate")),
+    )
+}
+
+/// Refuses `nan`, `inf` and `-inf` anywhere in the table (arrays too), naming where.
+pub(crate) fn finite_floats(table: &toml::Table) -> Checked {
+    fn walk(value: &toml::Value, key: &str) -> Checked {
+        match value {
+            toml::Value::Float(f) if !f.is_finite() => {
+                refuse(key, format!("expected a finite number, got {f}"))
+            }
+            toml::Value::Table(t) => t
+                .iter()
+                .try_for_each(|(k, v)| walk(v, &format!("{key}.{k}"))),
+            toml::Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .try_for_each(|(i, v)| walk(v, &format!("{key}[{i}]"))),
+            _ => Ok(()),
+        }
+    }
+    table.iter().try_for_each(|(k, v)| walk(v, k))
+}
+
+impl RunConfig {
+    /// Range checks the types cannot express. Returns the offending key and what was expected.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let checked = match &self.env {
+            EnvConfig::FourRooms(p) => p.validate(),
+            EnvConfig::Maze(p) => p.validate(),
+            EnvConfig::Pusher(p) => p.validate(),
+            EnvConfig::Kitchen(p) => p.validate(),
+            EnvConfig::BlockStacking(p) => p.validate(),
+            EnvConfig::Bandu(p) => p.validate(),
+        };
+        checked.map_err(|e| match e.split_once(": ") {
+            Some((field, message)) => (format!("env.{field}"), message.to_owned()),
+            None => ("env".to_owned(), e),
+        })?;
+        self.validate_run()?;
+        self.validate_rollout()?;
+        self.validate_learner()?;
+        self.validate_selector()?;
+        self.validate_labels()?;
+        self.validate_eval_and_runtime()?;
+        self.validate_pipeline()
+    }
+
+    fn validate_run(&self) -> Checked {
+        count(
+            "run.timesteps",
+            self.run.timesteps,
+            1,
+            Some((MAX_TIMESTEPS, "a trillion env steps")),
+        )?;
+        probability("run.success_threshold", self.run.success_threshold as f64)
+    }
+
+    fn validate_rollout(&self) -> Checked {
+        let r = &self.rollout;
+        let horizon = Some((MAX_HORIZON, "the longest episode"));
+        count("rollout.horizon", r.horizon, 1, horizon)?;
+        count("rollout.frontier_start", r.frontier_start, 1, horizon)?;
+        count("rollout.frontier_growth", r.frontier_growth, 0, horizon)?;
+        count("rollout.frontier_every", r.frontier_every, 1, None)?;
+        if r.explore_length > r.horizon {
+            return refuse(
+                "rollout.explore_length",
+                format!(
+                    "expected at most rollout.horizon ({}), got {}",
+                    r.horizon, r.explore_length
+                ),
+            );
+        }
+        probability("rollout.repeat_action_prob", r.repeat_action_prob)?;
+        count("rollout.stop_window", r.stop_window, 1, None)?;
+        real32(
+            "rollout.stop_radius",
+            r.stop_radius,
+            Low::AtLeast(0.0),
+            None,
+        )?;
+        count("rollout.goal_every", r.goal_every, 1, None)?;
+        count(
+            "rollout.goal_candidates",
+            r.goal_candidates,
+            1,
+            Some((MAX_GOAL_CANDIDATES, "candidates scored per choice")),
+        )?;
+        count(
+            "rollout.candidate_last_steps",
+            r.candidate_last_steps,
+            1,
+            None,
+        )?;
+        count(
+            "rollout.candidate_last_trajectories",
+            r.candidate_last_trajectories,
+            1,
+            Some((MAX_TRAJECTORIES_KEPT, "trajectories kept in memory")),
+        )?;
+        probability("rollout.greedy_prob", r.greedy_prob)?;
+        probability("rollout.final_goal_prob", r.final_goal_prob)?;
+        real32("rollout.temperature", r.temperature, Low::Above(0.0), None)
+    }
+
+    fn validate_learner(&self) -> Checked {
+        let l = &self.learner;
+        widths("learner.hidden", &l.hidden)?;
+        learning_rate("learner.learning_rate", l.learning_rate)?;
+        count(
+            "learner.batch_size",
+            l.batch_size,
+            1,
+            Some((MAX_BATCH_SIZE, "the largest minibatch")),
+        )?;
+        count(
+            "learner.updates_per_episode",
+            l.updates_per_episode,
+            0,
+            Some((MAX_STEPS_PER_ROUND, "optimiser steps in one go")),
+        )?;
+        real(
+            "learner.max_grad_norm",
+            l.max_grad_norm,
+            Low::Above(0.0),
+            None,
+        )?;
+        count(
+            "learner.replay_trajectories",
+            l.replay_trajectories,
+            1,
+            Some((MAX_TRAJECTORIES_KEPT, "the buffer is allocated up front")),
+        )?;
+        if l.replay_trajectories * self.rollout.horizon > MAX_REPLAY_STEPS {
+            return refuse(
+                "learner.replay_trajectories",
+                format!(
+                    "expected learner.replay_trajectories x rollout.horizon <= {MAX_REPLAY_STEPS} \
+                     steps in the replay buffer, got {} x {} = {}",
+                    l.replay_trajectories,
+                    self.rollout.horizon,
+                    l.replay_trajectories * self.rollout.horizon
+                ),
+            );
+        }
+        if !(1..=MAX_ACTION_MIXTURE).contains(&l.action_mixture) {
+            return refuse(
+                "learner.action_mixture",
+                format!(
+                    "expected at least 1 and at most {MAX_ACTION_MIXTURE} components, got {}",
+                    l.action_mixture
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    fn validate_selector(&self) -> Checked {
+        let s = &self.selector;
+        widths("selector.hidden", &s.hidden)?;
+        learning_rate("selector.learning_rate", s.learning_rate)?;
+        count(
+            "selector.batch_size",
+            s.batch_size,
+            1,
+            Some((MAX_BATCH_SIZE, "the largest minibatch")),
+        )?;
+        count(
+            "selector.steps_per_round",
+            s.steps_per_round,
+            0,
+            Some((MAX_STEPS_PER_ROUND, "optimiser steps in one go")),
+        )?;
+        real(
+            "selector.max_grad_norm",
+            s.max_grad_norm,
+            Low::Above(0.0),
+            None,
+        )?;
+        count(
+            "selector.comparisons",
+            s.comparisons,
+            1,
+            Some((MAX_COMPARISONS, "comparisons kept in memory")),
+        )?;
+        // All held out (1) would leave the selector nothing to train on, for the whole run.
+        if !(0.0..1.0).contains(&s.validation_fraction) {
+            return refuse(
+                "selector.validation_fraction",
+                format!(
+                    "expected a fraction in [0, 1) (1 holds every comparison out of training), \
+                     got {}",
+                    s.validation_fraction
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    fn validate_labels(&self) -> Checked {
+        let b = &self.labels;
+        count("labels.every_episodes", b.every_episodes, 1, None)?;
+        count(
+            "labels.per_round",
+            b.per_round,
+            0,
+            Some((
+                MAX_QUERIES_PER_ROUND,
+                "the query topic holds 64 unanswered queries; more are refused",
+            )),
+        )?;
+        count(
+            "labels.from_last_trajectories",
+            b.from_last_trajectories,
+            1,
+            Some((MAX_TRAJECTORIES_KEPT, "trajectories kept in memory")),
+        )?;
+        count("labels.from_last_steps", b.from_last_steps, 1, None)?;
+        real32("labels.noise_std", b.noise_std, Low::AtLeast(0.0), None)?;
+        real32(
+            "labels.min_difference",
+            b.min_difference,
+            Low::AtLeast(0.0),
+            None,
+        )?;
+        seconds("labels.every_seconds", b.every_seconds, Low::AtLeast(0.0))?;
+        if let Some(path) = &b.replay_from {
+            if !path.is_file() {
+                return refuse(
+                    "labels.replay_from",
+                    format!(
+                        "expected a label database (runs/NAME/labels.sqlite), but {} is not a file",
+                        path.display()
+                    ),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_eval_and_runtime(&self) -> Checked {
+        count("eval.every_episodes", self.eval.every_episodes, 1, None)?;
+        count(
+            "eval.episodes",
+            self.eval.episodes,
+            1,
+            Some((MAX_EVAL_EPISODES, "episodes per evaluation")),
+        )?;
+        count(
+            "runtime.torch_threads",
+            self.runtime.torch_threads,
+            1,
+            Some((MAX_TORCH_THREADS, "threads per process")),
+        )?;
+        count(
+            "runtime.checkpoint_every_episodes",
+            self.runtime.checkpoint_every_episodes,
+            1,
+            None,
+        )
+    }
+
+    fn validate_pipeline(&self) -> Checked {
+        let p = &self.pipeline;
+        count(
+            "pipeline.rollout_workers",
+            p.rollout_workers,
+            1,
+            Some((
+                MAX_ROLLOUT_WORKERS,
+                "the trajectory topic holds 16 publishers and each weight topic 16 subscribers",
+            )),
+        )?;
+        real(
+            "pipeline.updates_per_step",
+            p.updates_per_step,
+            Low::AtLeast(0.0),
+            Some((MAX_UPDATES_PER_STEP, "policy updates per env step")),
+        )?;
+        count(
+            "pipeline.snapshot_every_updates",
+            p.snapshot_every_updates,
+            1,
+            Some((
+                MAX_SNAPSHOT_EVERY_UPDATES,
+                "the learner beats only between snapshots",
+            )),
+        )?;
+        seconds(
+            "pipeline.query_timeout_s",
+            p.query_timeout_s,
+            Low::Above(0.0),
+        )?;
+        seconds(
+            "pipeline.heartbeat_s",
+            p.heartbeat_s,
+            Low::AtLeast(MIN_HEARTBEAT_S),
+        )?;
+        if !(p.hung_after_s > p.heartbeat_s) {
+            return refuse(
+                "pipeline.hung_after_s",
+                format!(
+                    "expected more than pipeline.heartbeat_s ({}), got {}: every actor would count as hung",
+                    p.heartbeat_s, p.hung_after_s
+                ),
+            );
+        }
+        seconds("pipeline.hung_after_s", p.hung_after_s, Low::Above(0.0))?;
+        seconds("pipeline.grace_s", p.grace_s, Low::AtLeast(0.0))?;
+        seconds(
+            "pipeline.checkpoint_every_s",
+            p.checkpoint_every_s,
+            Low::Above(0.0),
+        )?;
+        for (key, r) in [
+            ("pipeline.rollout_restart", &p.rollout_restart),
+            ("pipeline.learner_restart", &p.learner_restart),
+            ("pipeline.selector_restart", &p.selector_restart),
+            ("pipeline.labeller_restart", &p.labeller_restart),
+        ] {
+            restart_policy(key, r)?;
+        }
+        Ok(())
+    }
+}
+
+/// The back-off doubles with each restart in the window: its longest, before the last of
+/// `max_restarts`, must still be a time the supervisor can wait.
+fn restart_policy(key: &str, r: &RestartPolicy) -> Checked {
+    count(
+        &format!("{key}.max_restarts"),
+        r.max_restarts,
+        0,
+        Some((MAX_RESTARTS, "restarts per window")),
+    )?;
+    seconds(&format!("{key}.window_s"), r.window_s, Low::Above(0.0))?;
+    seconds(&format!("{key}.backoff_s"), r.backoff_s, Low::AtLeast(0.0))?;
+    let longest = match r.max_restarts {
+        0 => 0.0,
+        n => r.backoff_s * 2f64.powi(n as i32 - 1),
+    };
+    if longest > MAX_SECONDS {
+        return refuse(
+            &format!("{key}.backoff_s"),
+            format!(
+                "expected the longest back-off, {key}.backoff_s x 2^({key}.max_restarts - 1) = \
+                 {} x 2^{} = {longest} s, to be <= {MAX_SECONDS} s (one week)",
+                r.backoff_s,
+                r.max_restarts - 1
+            ),
+        );
+    }
+    Ok(())
+}
