@@ -6,11 +6,20 @@
 //!
 //! WAL journal and `synchronous = FULL`: an `INSERT` returns only once the row is on disk, so
 //! a label that was acknowledged (or published) survives a crash of the labeller or the
-//! machine. Each insert is its own transaction (autocommit).
+//! machine. Each insert is its own transaction (autocommit). A new database file is readable
+//! and writable by its owner only (0600; SQLite gives its `-wal` and `-shm` files the same).
+//!
+//! States and goals are stored as JSON arrays of numbers. JSON has no NaN or infinity
+//! (serde_json writes them as `null`), so a row holding one is refused at write; and a row that
+//! does not read back as a preference to train on (a `null` an older version wrote, states of
+//! different or no dimensions, text that is not such an array) is skipped with a warning, so
+//! one bad row never stops a restarted trainer or a replay from reading the others.
 
 use anyhow::{bail, Context, Result};
 use huge_protocol::Answer;
+use rusqlite::types::Value;
 use rusqlite::{params, Connection, OptionalExtension};
+use std::cell::Cell;
 use std::path::Path;
 use std::time::Duration;
 
@@ -99,6 +108,27 @@ pub struct LabelRecord {
 }
 
 impl LabelRecord {
+    /// Why the row cannot be stored, if it cannot: a state or goal that is empty, holds a
+    /// non-finite value, or (for the states) differs in length from the other.
+    fn refusal(&self) -> Option<String> {
+        [
+            ("goal", &self.goal),
+            ("left state", &self.left),
+            ("right state", &self.right),
+        ]
+        .into_iter()
+        .find_map(|(what, values)| bad_values(what, values))
+        .or_else(|| {
+            (self.left.len() != self.right.len()).then(|| {
+                format!(
+                    "its left state has {} values and its right state {}",
+                    self.left.len(),
+                    self.right.len()
+                )
+            })
+        })
+    }
+
     /// True/false when a left/right answer agrees with the oracle; None otherwise.
     pub fn oracle_agrees(&self) -> Option<bool> {
         let (l, r) = self.oracle?;
@@ -109,8 +139,29 @@ impl LabelRecord {
     }
 }
 
+/// What is wrong with a state or goal, if anything: empty, or a value that is not finite.
+fn bad_values(what: &str, values: &[f32]) -> Option<String> {
+    if values.is_empty() {
+        return Some(format!("its {what} is empty"));
+    }
+    values
+        .iter()
+        .position(|v| !v.is_finite())
+        .map(|i| format!("its {what} holds {} at index {i}", values[i]))
+}
+
+/// The dimensions a reader expects of the rows it reads (see [`Store::comparisons_of_shape`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shape {
+    pub state_dim: usize,
+    pub goal_dim: usize,
+}
+
 pub struct Store {
     conn: Connection,
+    /// Bad rows up to this id were already reported: a reader that reads from its last good
+    /// row on would otherwise warn about a bad row after it at every read.
+    warned_through: Cell<i64>,
 }
 
 fn now_unix() -> f64 {
@@ -120,7 +171,24 @@ fn now_unix() -> f64 {
         .unwrap_or(0.0)
 }
 
+/// Creates an empty file at `path`, readable and writable by its owner only, unless one is
+/// there. SQLite would create it with the umask's permissions (usually 0644).
+fn create_private(path: &Path) -> Result<()> {
+    use std::os::unix::fs::OpenOptionsExt;
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+    {
+        Ok(_) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
+        Err(e) => Err(e).with_context(|| format!("creating the label database {}", path.display())),
+    }
+}
+
 fn open_connection(path: &Path) -> Result<Connection> {
+    create_private(path)?;
     let conn = Connection::open(path)
         .with_context(|| format!("opening the label database {}", path.display()))?;
     conn.busy_timeout(Duration::from_secs(5))?;
@@ -141,11 +209,22 @@ impl Store {
         let conn = open_connection(path)?;
         conn.execute_batch(SCHEMA)
             .with_context(|| format!("creating the schema in {}", path.display()))?;
-        Ok(Store { conn })
+        Ok(Store {
+            conn,
+            warned_through: Cell::new(0),
+        })
     }
 
-    /// Stores one row and returns its id once it is committed to disk.
+    /// Stores one row and returns its id once it is committed to disk. A row whose goal or
+    /// states are empty, differ in length (left and right) or hold NaN or an infinity is
+    /// refused: JSON would store the value as `null`, which reads back as no number.
     pub fn insert(&self, r: &LabelRecord) -> Result<i64> {
+        if let Some(why) = r.refusal() {
+            bail!(
+                "refusing to store the label for query {}: {why}",
+                r.query_id
+            );
+        }
         let json = |v: &[f32]| serde_json::to_string(v).expect("floats serialize");
         self.conn
             .execute(
@@ -207,11 +286,23 @@ impl Store {
     /// oldest first: what a restarted trainer, or a run replaying these labels, trains on.
     /// Rows of other runs are included (a replay reads another run's database) unless
     /// `run_id` names one; only rows after row `after_row` (0: all), so a reader can follow
-    /// the database as it grows.
+    /// the database as it grows. A row that does not decode to finite states of one length and
+    /// a goal is skipped with a warning (once per row and `Store`).
     pub fn comparisons(
         &self,
         run_id: Option<&str>,
         after_row: i64,
+    ) -> Result<Vec<StoredComparison>> {
+        self.comparisons_of_shape(run_id, after_row, None)
+    }
+
+    /// As [`Store::comparisons`], skipping (with a warning) also the rows whose states or goal
+    /// are not of `shape`: a replay of a database of another environment.
+    pub fn comparisons_of_shape(
+        &self,
+        run_id: Option<&str>,
+        after_row: i64,
+        shape: Option<Shape>,
     ) -> Result<Vec<StoredComparison>> {
         let mut stmt = self.conn.prepare(
             "SELECT id, query_id, answer, goal, left_state, right_state FROM labels
@@ -219,33 +310,35 @@ impl Store {
                AND (?1 IS NULL OR run_id = ?1) AND id > ?2
              ORDER BY id",
         )?;
+        // Every column as SQLite holds it: a value of an unexpected type is this row's
+        // problem, decided below, not an error of the whole read.
         let rows = stmt.query_map(params![run_id, after_row], |r| {
             Ok((
                 r.get::<_, i64>(0)?,
-                r.get::<_, i64>(1)? as u64,
-                r.get::<_, String>(2)?,
-                r.get::<_, String>(3)?,
-                r.get::<_, String>(4)?,
-                r.get::<_, String>(5)?,
+                r.get::<_, Value>(1)?,
+                r.get::<_, Value>(2)?,
+                r.get::<_, Value>(3)?,
+                r.get::<_, Value>(4)?,
+                r.get::<_, Value>(5)?,
             ))
         })?;
         let mut out = Vec::new();
         for row in rows {
-            let (id, query_id, answer, goal, left, right) = row?;
-            let parse = |what: &str, text: &str| -> Result<Vec<f32>> {
-                serde_json::from_str(text)
-                    .with_context(|| format!("label row {id}: its {what} is not a list of numbers"))
-            };
-            out.push(StoredComparison {
-                row: id,
-                query_id,
-                goal: parse("goal", &goal)?,
-                left: parse("left state", &left)?,
-                right: parse("right state", &right)?,
-                left_closer: answer == "left",
-            });
+            let (id, query_id, answer, goal, left, right) = row.context("reading the labels")?;
+            match decode_comparison(id, query_id, answer, goal, left, right, shape) {
+                Ok(c) => out.push(c),
+                Err(why) => self.skip(id, &why),
+            }
         }
         Ok(out)
+    }
+
+    /// Reports a row a read skips, unless this store reported it already.
+    fn skip(&self, row: i64, why: &str) {
+        if row > self.warned_through.get() {
+            tracing::warn!(row, "label database: skipping row {row}: {why}");
+            self.warned_through.set(row);
+        }
     }
 
     /// The row with id `id`, for tests and tools.
@@ -256,12 +349,86 @@ impl Store {
             .optional()?)
     }
 
-    /// Every row, oldest first.
+    /// Every row, oldest first. A row whose columns do not hold the types of the schema
+    /// (written by another tool) is skipped with a warning.
     pub fn all(&self) -> Result<Vec<StoredLabel>> {
         let mut stmt = self.conn.prepare(&format!("{SELECT} ORDER BY id"))?;
-        let rows = stmt.query_map([], read_row)?;
-        Ok(rows.collect::<Result<Vec<_>, _>>()?)
+        let rows = stmt.query_map([], |r| Ok((r.get::<_, i64>(0)?, read_row(r))))?;
+        let mut out = Vec::new();
+        for row in rows {
+            match row.context("reading the labels")? {
+                (_, Ok(label)) => out.push(label),
+                (id, Err(e)) => self.skip(id, &e.to_string()),
+            }
+        }
+        Ok(out)
     }
+}
+
+/// A row of [`Store::comparisons`] as a preference, or why it is none.
+fn decode_comparison(
+    id: i64,
+    query_id: Value,
+    answer: Value,
+    goal: Value,
+    left: Value,
+    right: Value,
+    shape: Option<Shape>,
+) -> std::result::Result<StoredComparison, String> {
+    let Value::Integer(query_id) = query_id else {
+        return Err(format!("its query id is {query_id:?}, not an integer"));
+    };
+    let left_closer = match answer {
+        Value::Text(a) if a == "left" => true,
+        Value::Text(a) if a == "right" => false,
+        other => return Err(format!("its answer is {other:?}, not left or right")),
+    };
+    let goal = decode_values("goal", goal)?;
+    let left = decode_values("left state", left)?;
+    let right = decode_values("right state", right)?;
+    if left.len() != right.len() {
+        return Err(format!(
+            "its left state has {} values and its right state {}",
+            left.len(),
+            right.len()
+        ));
+    }
+    if let Some(shape) = shape {
+        if (left.len(), goal.len()) != (shape.state_dim, shape.goal_dim) {
+            return Err(format!(
+                "its states have {} values and its goal {}, not {} and {}",
+                left.len(),
+                goal.len(),
+                shape.state_dim,
+                shape.goal_dim
+            ));
+        }
+    }
+    Ok(StoredComparison {
+        row: id,
+        query_id: query_id as u64,
+        goal,
+        left,
+        right,
+        left_closer,
+    })
+}
+
+/// A stored state or goal: a non-empty JSON array of numbers that are finite as `f32`.
+fn decode_values(what: &str, stored: Value) -> std::result::Result<Vec<f32>, String> {
+    let Value::Text(text) = stored else {
+        return Err(format!("its {what} is {stored:?}, not JSON text"));
+    };
+    // Options, so that a `null` (how serde_json writes NaN and infinities) says so.
+    let values: Vec<Option<f32>> = serde_json::from_str(&text)
+        .map_err(|e| format!("its {what} is not a list of numbers ({e}): {text}"))?;
+    if let Some(i) = values.iter().position(Option::is_none) {
+        return Err(format!(
+            "its {what} holds null at index {i}, a NaN or infinity when it was written"
+        ));
+    }
+    let values: Vec<f32> = values.into_iter().flatten().collect();
+    bad_values(what, &values).map_or(Ok(values), Err)
 }
 
 const SELECT: &str = "SELECT id, query_id, answer, annotator, response_s, goal, left_state,
@@ -496,5 +663,205 @@ mod tests {
             .is_empty());
         let later = store.comparisons(Some("run-a"), c[0].row).unwrap();
         assert_eq!(later.iter().map(|c| c.query_id).collect::<Vec<_>>(), [4]);
+    }
+
+    /// A published `left` row written past [`Store::insert`]'s checks, as an older version
+    /// (which stored NaN as JSON `null`) or another tool may have left it.
+    fn insert_raw(
+        store: &Store,
+        query_id: i64,
+        goal: &dyn rusqlite::ToSql,
+        left: &dyn rusqlite::ToSql,
+        right: &dyn rusqlite::ToSql,
+    ) -> i64 {
+        store
+            .conn
+            .execute(
+                "INSERT INTO labels (query_id, answer, goal, left_state, right_state,
+                     policy_version, selector_version, published, run_id, created_unix)
+                 VALUES (?1, 'left', ?2, ?3, ?4, 0, 0, 1, 'run-a', 0)",
+                params![query_id, goal, left, right],
+            )
+            .unwrap();
+        store.conn.last_insert_rowid()
+    }
+
+    fn query_ids(c: &[StoredComparison]) -> Vec<u64> {
+        c.iter().map(|c| c.query_id).collect()
+    }
+
+    #[test]
+    fn a_state_holding_nan_or_infinity_is_refused_at_write_naming_what_is_wrong() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        let mut nan_left = record(1, Answer::Left, true);
+        nan_left.left = vec![0.1, f32::NAN];
+        let err = format!("{:#}", store.insert(&nan_left).unwrap_err());
+        assert!(
+            err.contains("query 1") && err.contains("left state"),
+            "{err}"
+        );
+        assert!(err.contains("NaN") && err.contains("index 1"), "{err}");
+        let mut inf_goal = record(2, Answer::Right, true);
+        inf_goal.goal = vec![f32::INFINITY, 0.0];
+        let err = format!("{:#}", store.insert(&inf_goal).unwrap_err());
+        assert!(err.contains("goal") && err.contains("inf"), "{err}");
+        let mut neg_inf_right = record(3, Answer::DontKnow, false);
+        neg_inf_right.right = vec![0.0, f32::NEG_INFINITY];
+        assert!(store.insert(&neg_inf_right).is_err());
+        assert_eq!(store.count().unwrap(), 0, "nothing was stored");
+    }
+
+    #[test]
+    fn states_of_different_or_no_dimensions_are_refused_at_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        let mut longer = record(1, Answer::Left, true);
+        longer.right = vec![0.3, 0.4, 0.5];
+        let err = format!("{:#}", store.insert(&longer).unwrap_err());
+        assert!(err.contains("2") && err.contains("3"), "{err}");
+        let mut no_goal = record(2, Answer::Left, true);
+        no_goal.goal.clear();
+        assert!(store.insert(&no_goal).is_err());
+        assert_eq!(store.count().unwrap(), 0);
+    }
+
+    #[test]
+    fn a_row_whose_nan_state_was_stored_as_null_is_skipped_and_the_rest_are_read() {
+        // Regression: serde_json writes NaN as `null`, which did not read back as a number, so
+        // one such row made every read of the database fail (a restarted trainer could not
+        // start, and a replay could not load any label).
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        store.insert(&record(1, Answer::Left, true)).unwrap();
+        insert_raw(&store, 2, &"[0.5, -0.5]", &"[null, 0.2]", &"[0.3, 0.4]");
+        store.insert(&record(3, Answer::Right, true)).unwrap();
+        let c = store
+            .comparisons(None, 0)
+            .expect("one bad row fails nothing");
+        assert_eq!(query_ids(&c), [1, 3]);
+    }
+
+    #[test]
+    fn a_row_of_the_wrong_dimensions_is_skipped_when_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        insert_raw(&store, 1, &"[0.5, -0.5]", &"[0.1, 0.2]", &"[0.3, 0.4, 0.5]");
+        insert_raw(&store, 2, &"[]", &"[0.1, 0.2]", &"[0.3, 0.4]");
+        insert_raw(&store, 3, &"[0.5, -0.5]", &"[]", &"[]");
+        store.insert(&record(4, Answer::Left, true)).unwrap();
+        assert_eq!(query_ids(&store.comparisons(None, 0).unwrap()), [4]);
+    }
+
+    #[test]
+    fn an_undecodable_row_is_skipped_when_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        insert_raw(&store, 1, &"not json", &"[0.1, 0.2]", &"[0.3, 0.4]");
+        insert_raw(
+            &store,
+            2,
+            &vec![0u8, 159, 146, 150],
+            &"[0.1, 0.2]",
+            &"[0.3, 0.4]",
+        );
+        insert_raw(&store, 3, &7i64, &"[0.1, 0.2]", &"[0.3, 0.4]");
+        insert_raw(&store, 4, &"[0.5, -0.5]", &"[\"a\", 0.2]", &"[0.3, 0.4]");
+        // 1e39 is a JSON number but no f32: it would come back as infinity.
+        insert_raw(&store, 5, &"[0.5, -0.5]", &"[1e39, 0.2]", &"[0.3, 0.4]");
+        store.insert(&record(6, Answer::Right, true)).unwrap();
+        assert_eq!(query_ids(&store.comparisons(None, 0).unwrap()), [6]);
+    }
+
+    #[test]
+    fn listing_every_row_skips_a_row_it_cannot_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        store.insert(&record(1, Answer::Left, true)).unwrap();
+        insert_raw(&store, 2, &vec![0u8, 159], &"[0.1, 0.2]", &"[0.3, 0.4]");
+        let all = store.all().expect("a bad row fails nothing");
+        assert_eq!(all.iter().map(|r| r.query_id).collect::<Vec<_>>(), [1]);
+    }
+
+    #[test]
+    fn rows_of_another_shape_than_asked_for_are_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        store.insert(&record(1, Answer::Left, true)).unwrap();
+        let mut wide = record(2, Answer::Left, true);
+        (wide.left, wide.right) = (vec![0.0; 3], vec![1.0; 3]);
+        store.insert(&wide).unwrap();
+        let shape = |state_dim, goal_dim| {
+            Some(Shape {
+                state_dim,
+                goal_dim,
+            })
+        };
+        let read = |s| query_ids(&store.comparisons_of_shape(None, 0, s).unwrap());
+        assert_eq!(read(shape(2, 2)), [1]);
+        assert_eq!(read(shape(3, 2)), [2]);
+        assert!(read(shape(2, 3)).is_empty());
+        assert_eq!(read(None), [1, 2]);
+    }
+
+    /// Counts the warnings logged while it is the default subscriber.
+    #[derive(Default)]
+    struct Warnings(std::sync::Mutex<Vec<String>>);
+
+    impl tracing::Subscriber for Warnings {
+        fn enabled(&self, _: &tracing::Metadata<'_>) -> bool {
+            true
+        }
+        fn new_span(&self, _: &tracing::span::Attributes<'_>) -> tracing::span::Id {
+            tracing::span::Id::from_u64(1)
+        }
+        fn record(&self, _: &tracing::span::Id, _: &tracing::span::Record<'_>) {}
+        fn record_follows_from(&self, _: &tracing::span::Id, _: &tracing::span::Id) {}
+        fn event(&self, event: &tracing::Event<'_>) {
+            struct Text(String);
+            impl tracing::field::Visit for Text {
+                fn record_debug(&mut self, f: &tracing::field::Field, v: &dyn std::fmt::Debug) {
+                    self.0 += &format!("{}={v:?} ", f.name());
+                }
+            }
+            if *event.metadata().level() == tracing::Level::WARN {
+                let mut text = Text(String::new());
+                event.record(&mut text);
+                self.0.lock().unwrap().push(text.0);
+            }
+        }
+        fn enter(&self, _: &tracing::span::Id) {}
+        fn exit(&self, _: &tracing::span::Id) {}
+    }
+
+    #[test]
+    fn a_skipped_row_is_reported_as_a_warning_once_per_store() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        let bad = insert_raw(&store, 9, &"[0.5, -0.5]", &"[null, 0.2]", &"[0.3, 0.4]");
+        let warnings = std::sync::Arc::new(Warnings::default());
+        tracing::subscriber::with_default(warnings.clone(), || {
+            // The trainer reads from the last good row on: a bad last row is read again.
+            store.comparisons(None, 0).unwrap();
+            store.comparisons(None, 0).unwrap();
+        });
+        let logged = warnings.0.lock().unwrap();
+        assert_eq!(logged.len(), 1, "{logged:?}");
+        assert!(logged[0].contains(&format!("row={bad}")), "{logged:?}");
+        assert!(logged[0].contains("left state"), "{logged:?}");
+    }
+
+    #[test]
+    fn the_database_is_created_readable_and_writable_by_its_owner_only() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(DB_FILE);
+        let store = Store::open(&path).unwrap();
+        store.insert(&record(1, Answer::Left, true)).unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&path), 0o600, "{:o}", mode(&path));
+        // SQLite gives its write-ahead log the database's permissions.
+        let wal = dir.path().join(format!("{DB_FILE}-wal"));
+        assert_eq!(mode(&wal), 0o600, "{:o}", mode(&wal));
     }
 }
