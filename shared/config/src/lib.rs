@@ -1,7 +1,9 @@
 //! The run configuration: one TOML file per benchmark (configs/), every key checked before
 //! anything starts.
 //!
-//! Errors name the file, the key and what was expected, and a bad file changes nothing.
+//! Errors name the file, the key, the value and what is allowed, and a bad file changes
+//! nothing. Every key is bounded: `nan` and `inf` nowhere, sizes and times by the `MAX_*` and
+//! `MIN_*` constants below (each says what it protects), counts by what the ipc topics hold.
 //! `--set key=value` overrides go through the same checks as the file.
 
 use huge_envs::four_rooms::FourRoomsParams;

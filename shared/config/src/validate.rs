@@ -411,7 +411,8 @@ impl RunConfig {
             p.heartbeat_s,
             Low::AtLeast(MIN_HEARTBEAT_S),
         )?;
-        if !(p.hung_after_s > p.heartbeat_s) {
+        // (A NaN passes here and is refused just below.)
+        if p.hung_after_s <= p.heartbeat_s {
             return refuse(
                 "pipeline.hung_after_s",
                 format!(
