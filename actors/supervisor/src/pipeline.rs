@@ -283,3 +283,24 @@ fn write_supervisor_status(run_dir: &RunDir, children: &[SupervisedChild]) -> Re
     }
     .write(run_dir)
 }
+
+#[cfg(test)]
+mod tests {
+    use huge_ipc::Topic;
+    use huge_protocol::Model;
+
+    #[test]
+    fn the_configs_bounds_are_what_the_topics_hold() {
+        // huge-config sits below huge-ipc and keeps its own copies of these numbers.
+        assert_eq!(
+            huge_config::MAX_ROLLOUT_WORKERS,
+            Topic::Trajectories
+                .max_publishers()
+                .min(Topic::Weights(Model::Policy).max_subscribers())
+        );
+        assert_eq!(
+            huge_config::MAX_QUERIES_PER_ROUND,
+            Topic::Queries.queue_per_consumer()
+        );
+    }
+}

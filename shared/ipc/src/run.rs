@@ -102,6 +102,21 @@ impl Topic {
         self.settings().delivery
     }
 
+    /// How many publishers the topic holds (a config's counts are bounded by it).
+    pub fn max_publishers(self) -> usize {
+        self.settings().max_publishers
+    }
+
+    /// How many subscribers the topic holds.
+    pub fn max_subscribers(self) -> usize {
+        self.settings().max_subscribers
+    }
+
+    /// How many messages wait for one consumer before the topic's delivery rule applies.
+    pub fn queue_per_consumer(self) -> usize {
+        self.settings().subscriber_buffer
+    }
+
     pub(crate) fn settings(self) -> TopicSettings {
         match self {
             // A learner and a selector trainer, plus room for rollout workers that keep a
