@@ -44,7 +44,14 @@
 //!
 
 mod cell;
+mod plot;
+mod results;
 mod spec;
 
 pub use cell::{shell_quote, CellState, CELL_DONE};
+pub use plot::{band, plot_band_curves, BandPoint};
+pub use results::{
+    collect, median, results_csv, results_markdown, write_outputs, CellResult, Collected, Missing,
+    RESULTS_CSV, RESULTS_HEADER, RESULTS_MD,
+};
 pub use spec::{Benchmark, Cell, Grid};
