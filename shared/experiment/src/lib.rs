@@ -40,13 +40,84 @@
 //! runner writes once `huge run` exits 0. Finished cells are never run again; a directory
 //! without the marker (a run killed halfway, or one that failed) is deleted and run again
 //! from scratch. Ctrl-C or a kill of the runner stops its children too (they get SIGTERM, stop
-//! cleanly, and get no marker).
+//! cleanly, and get no marker); a `huge run` that exits 0 but says it was interrupted before
+//! its budget gets no marker either. `--jobs N` runs N cells at once; `<out>/.lock` (held by
+//! the runner and its children) refuses a second runner on the same grid, also while the
+//! cells of a killed one are still stopping.
 //!
+//! `--dry-run` lists every cell in order: its state, budget, estimated wall time (from the
+//! finished cells of the same benchmark and method) and command. `--print-commands` prints the
+//! same cells in the same order as self-contained shell lines with the runner's semantics
+//! (`test -e DIR/cell.done || { rm -rf DIR && huge run ... && touch DIR/cell.done; }`), for
+//! GNU parallel or a job array; paths are relative to the current directory when under it,
+//! so run them from there. `--collect` afterwards reads what they left.
+//!
+//! Outputs, in the output directory (also after `--collect`): `results.csv` (one row per
+//! finished cell), `results.md` (a table per benchmark: per method, final and best eval
+//! distance as mean +- std across seeds, solved k of n, median timesteps and labels to
+//! success), `curve-<benchmark>.png` (mean eval success and distance against timesteps with a
+//! +- std band, one colour per method), `logs/` (each cell's `huge run` output) and
+//! `experiment.toml` (the file as last run).
+//!
+//! # Wiring it into the `huge` CLI (actors/main.rs)
+//!
+//! Add `huge-experiment.workspace = true` to the root package's `[dependencies]`, this
+//! variant to `enum Command`:
+//!
+//! ```ignore
+//! /// Run a grid of runs (benchmarks x methods x seeds) from an experiment file, resumably.
+//! Experiment {
+//!     /// An experiment file, e.g. configs/experiments/d10.toml.
+//!     file: PathBuf,
+//!     /// Where the cells and the results go (default: runs/experiments/<name>/ under the
+//!     /// repository root).
+//!     #[arg(long)]
+//!     out: Option<PathBuf>,
+//!     /// How many cells run at once.
+//!     #[arg(long, default_value_t = 1)]
+//!     jobs: usize,
+//!     /// List the cells, their commands and their estimated cost; run nothing.
+//!     #[arg(long, conflicts_with_all = ["print_commands", "collect"])]
+//!     dry_run: bool,
+//!     /// Print one shell command per cell (for GNU parallel or a job array); run nothing.
+//!     #[arg(long, conflicts_with = "collect")]
+//!     print_commands: bool,
+//!     /// Only read the cells' run directories and write the results.
+//!     #[arg(long)]
+//!     collect: bool,
+//! },
+//! ```
+//!
+//! and this arm to the `match` in `real_main`:
+//!
+//! ```ignore
+//! Command::Experiment { file, out, jobs, dry_run, print_commands, collect } => {
+//!     let options = huge_experiment::ExperimentOptions {
+//!         file,
+//!         out,
+//!         jobs,
+//!         mode: huge_experiment::Mode::from_flags(dry_run, print_commands, collect)?,
+//!         huge: std::env::current_exe().context("finding the huge binary")?,
+//!     };
+//!     huge_experiment::run_experiment(&options, &mut std::io::stdout().lock())?;
+//!     Ok(())
+//! }
+//! ```
+//!
+//! The listing (`--dry-run`) and the commands (`--print-commands`) go to the writer given
+//! (stdout); progress and the paths written go to stderr. The function returns an error when
+//! the file is refused or when a cell failed (after writing the results of the others).
 
 mod cell;
 mod plot;
 mod results;
+mod runner;
 mod spec;
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
 
 pub use cell::{shell_quote, CellState, CELL_DONE};
 pub use plot::{band, plot_band_curves, BandPoint};
@@ -54,4 +125,218 @@ pub use results::{
     collect, median, results_csv, results_markdown, write_outputs, CellResult, Collected, Missing,
     RESULTS_CSV, RESULTS_HEADER, RESULTS_MD,
 };
+pub use runner::{run_grid, RunReport};
 pub use spec::{Benchmark, Cell, Grid};
+
+/// What `huge experiment` does with the grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Run the unfinished cells, then write the results.
+    Run,
+    /// List the cells with their command and estimated cost; run nothing.
+    DryRun,
+    /// Print one resumable shell command per cell; run nothing.
+    PrintCommands,
+    /// Write the results from the cells' run directories; run nothing.
+    Collect,
+}
+
+impl Mode {
+    /// The mode from the CLI's flags; at most one may be set.
+    pub fn from_flags(dry_run: bool, print_commands: bool, collect: bool) -> Result<Mode> {
+        match (dry_run, print_commands, collect) {
+            (false, false, false) => Ok(Mode::Run),
+            (true, false, false) => Ok(Mode::DryRun),
+            (false, true, false) => Ok(Mode::PrintCommands),
+            (false, false, true) => Ok(Mode::Collect),
+            _ => bail!("--dry-run, --print-commands and --collect exclude one another"),
+        }
+    }
+}
+
+/// The parsed options of `huge experiment`.
+#[derive(Debug, Clone)]
+pub struct ExperimentOptions {
+    /// The experiment file.
+    pub file: PathBuf,
+    /// The output directory (default: `runs/experiments/<name>/` under the repository root).
+    pub out: Option<PathBuf>,
+    /// Cells at once (at least 1).
+    pub jobs: usize,
+    pub mode: Mode,
+    /// The `huge` binary each cell runs (the CLI passes `std::env::current_exe()`).
+    pub huge: PathBuf,
+}
+
+/// What an invocation did.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// Cells in the grid.
+    pub cells: usize,
+    /// For [`Mode::Run`]: what the runner did.
+    pub run: Option<RunReport>,
+    /// Cells with a result (for `Run` and `Collect`).
+    pub results: usize,
+    /// Cells without one, as `benchmark/method/s<seed>: why`.
+    pub missing: Vec<String>,
+    /// Files written.
+    pub written: Vec<PathBuf>,
+}
+
+/// `huge experiment`: loads and validates the experiment file, then does what `mode` says.
+/// Listings and commands go to `stdout`; progress to stderr.
+pub fn run_experiment(options: &ExperimentOptions, stdout: &mut dyn Write) -> Result<Outcome> {
+    if options.jobs == 0 {
+        bail!("--jobs 0: expected at least one cell at a time");
+    }
+    let grid = Grid::load(&options.file, options.out.as_deref())?;
+    let cwd = std::env::current_dir().context("cannot read the current directory")?;
+    let mut outcome = Outcome {
+        cells: grid.cells.len(),
+        run: None,
+        results: 0,
+        missing: Vec::new(),
+        written: Vec::new(),
+    };
+    match options.mode {
+        Mode::DryRun => {
+            dry_run(&grid, &options.huge, &cwd, stdout)?;
+            return Ok(outcome);
+        }
+        Mode::PrintCommands => {
+            for cell in &grid.cells {
+                writeln!(
+                    stdout,
+                    "{}",
+                    cell.resumable_command_line(&options.huge, &cwd)
+                )?;
+            }
+            return Ok(outcome);
+        }
+        Mode::Run => outcome.run = Some(run_grid(&grid, &options.huge, options.jobs)?),
+        Mode::Collect => {}
+    }
+    let collected = collect(&grid);
+    outcome.results = collected.results.len();
+    outcome.missing = collected
+        .missing
+        .iter()
+        .map(|m| format!("{}: {}", grid.cells[m.cell].id(), m.reason))
+        .collect();
+    outcome.written = write_outputs(&grid, &collected)?;
+    eprintln!(
+        "experiment {}: {} of {} cells have results",
+        grid.name, outcome.results, outcome.cells
+    );
+    if !outcome.missing.is_empty() {
+        eprintln!("missing:\n  {}", outcome.missing.join("\n  "));
+    }
+    for path in &outcome.written {
+        eprintln!("wrote {}", cell::shown(path, &cwd).display());
+    }
+    if let Some(report) = &outcome.run {
+        if !report.failed.is_empty() {
+            bail!(
+                "{} of {} cells failed (run the same command again to retry them):\n  {}",
+                report.failed.len(),
+                outcome.cells,
+                report
+                    .failed
+                    .iter()
+                    .map(|(id, why)| format!("{id}: {why}"))
+                    .collect::<Vec<_>>()
+                    .join("\n  ")
+            );
+        }
+    }
+    Ok(outcome)
+}
+
+fn plural(n: usize, what: &str) -> String {
+    format!("{n} {what}{}", if n == 1 { "" } else { "s" })
+}
+
+/// `--dry-run`: every cell in order with its state, budget, estimated cost and command.
+fn dry_run(
+    grid: &Grid,
+    huge: &std::path::Path,
+    cwd: &std::path::Path,
+    out: &mut dyn Write,
+) -> Result<()> {
+    // Wall time of the finished cells, per (benchmark, method).
+    let finished: Vec<Option<f64>> = grid
+        .cells
+        .iter()
+        .map(|c| {
+            (c.state() == CellState::Finished)
+                .then(|| huge_report::Summary::read(&c.dir.join(huge_report::SUMMARY_FILE)).ok())
+                .flatten()
+                .map(|s| s.wall_s)
+        })
+        .collect();
+    writeln!(
+        out,
+        "experiment {}: {} cells = {} x {} x {}; output {}",
+        grid.name,
+        grid.cells.len(),
+        plural(grid.benchmarks.len(), "benchmark"),
+        plural(grid.methods.len(), "method"),
+        plural(grid.seeds.len(), "seed"),
+        cell::shown(&grid.out, cwd).display()
+    )?;
+    let (mut todo, mut steps, mut known, mut known_s) = (0usize, 0u64, 0usize, 0.0f64);
+    for (i, c) in grid.cells.iter().enumerate() {
+        let state = c.state();
+        let estimate = match (state, finished[i]) {
+            (CellState::Finished, Some(w)) => format!("finished, took {}", runner::duration(w)),
+            (CellState::Finished, None) => "finished".to_owned(),
+            _ => {
+                let peers: Vec<f64> = grid
+                    .cells
+                    .iter()
+                    .zip(&finished)
+                    .filter(|(p, _)| p.benchmark == c.benchmark && p.method == c.method)
+                    .filter_map(|(_, w)| *w)
+                    .collect();
+                todo += 1;
+                steps += c.budget;
+                let left = if state == CellState::Partial {
+                    "to run again (unfinished directory)"
+                } else {
+                    "to run"
+                };
+                if peers.is_empty() {
+                    format!("{left}, wall time unknown")
+                } else {
+                    let mean = peers.iter().sum::<f64>() / peers.len() as f64;
+                    known += 1;
+                    known_s += mean;
+                    format!(
+                        "{left}, ~{} (mean of {} finished {}/{})",
+                        runner::duration(mean),
+                        peers.len(),
+                        c.benchmark,
+                        c.method
+                    )
+                }
+            }
+        };
+        writeln!(
+            out,
+            "[{}/{}] {} {} seed {}: budget {} env steps, {estimate}",
+            i + 1,
+            grid.cells.len(),
+            c.benchmark,
+            c.method,
+            c.seed,
+            c.budget
+        )?;
+        writeln!(out, "    {}", c.command_line(huge, cwd))?;
+    }
+    writeln!(
+        out,
+        "to run: {todo} cells, {steps} env steps in all; wall time known for {known} of them: {} one at a time",
+        runner::duration(known_s)
+    )?;
+    Ok(())
+}
