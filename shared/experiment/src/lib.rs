@@ -333,10 +333,17 @@ fn dry_run(
         )?;
         writeln!(out, "    {}", c.command_line(huge, cwd))?;
     }
+    let known = if known == 0 {
+        "wall time unknown (no finished cell of the same benchmark and method)".to_owned()
+    } else {
+        format!(
+            "wall time known for {known} of them: {} one at a time",
+            runner::duration(known_s)
+        )
+    };
     writeln!(
         out,
-        "to run: {todo} cells, {steps} env steps in all; wall time known for {known} of them: {} one at a time",
-        runner::duration(known_s)
+        "to run: {todo} cells, {steps} env steps in all; {known}"
     )?;
     Ok(())
 }

@@ -229,6 +229,12 @@ impl Grid {
             };
             check_name("the benchmark name", &name)
                 .map_err(|m| fail(&format!("benchmark[{i}].name"), m))?;
+            if name == "logs" {
+                return Err(fail(
+                    &format!("benchmark[{i}].name"),
+                    "`logs` is where the cells' logs go: give the benchmark another `name`".into(),
+                ));
+            }
             if !seen.insert(name.clone()) {
                 return Err(fail(
                     &format!("benchmark[{i}]"),

@@ -93,6 +93,11 @@ fn run_and_kill_at(repo: &Repo, file: &Path, id: &str) -> u32 {
     hung
 }
 
+fn signal(pid: u32, signal: i32) {
+    // SAFETY: kill(2) touches no memory.
+    assert_eq!(unsafe { libc::kill(pid as i32, signal) }, 0, "kill {pid}");
+}
+
 fn counts(ids: &[String]) -> BTreeMap<String, usize> {
     let mut m = BTreeMap::new();
     for id in ids {
@@ -312,11 +317,7 @@ fn the_cells_of_a_killed_runner_keep_the_grid_locked_until_they_are_gone() {
 
     // Once it is gone, the grid is free and finishes.
     repo.uncontrol("hang-huge-2");
-    assert!(Command::new("kill")
-        .args(["-KILL", &hung.to_string()])
-        .status()
-        .unwrap()
-        .success());
+    signal(hung, libc::SIGKILL);
     wait_for("the deaf cell to die", Duration::from_secs(10), || {
         (!alive(hung)).then_some(())
     });
@@ -354,17 +355,13 @@ fn two_runners_on_the_same_output_directory_are_refused() {
     assert!(err.contains("in use by another `huge experiment`"), "{err}");
     assert_eq!(repo.invoked_ids(), ["huge-1"]);
     // Let the first one go: kill the hanging cell, its runner records a failure and ends.
-    let pid: i32 = std::fs::read_to_string(repo.ctl.join("pid-huge-1"))
+    let pid: u32 = std::fs::read_to_string(repo.ctl.join("pid-huge-1"))
         .unwrap()
         .trim()
         .parse()
         .unwrap();
     repo.uncontrol("hang-huge-1");
-    assert!(Command::new("kill")
-        .arg(pid.to_string())
-        .status()
-        .unwrap()
-        .success());
+    signal(pid, libc::SIGTERM);
     let err = format!("{:#}", first.join().unwrap().0.unwrap_err());
     assert!(err.contains("four_rooms/huge/s1"), "{err}");
     assert!(Path::new(&repo.out("grid").join(RESULTS_CSV)).is_file());

@@ -155,6 +155,14 @@ fn a_method_name_that_cannot_be_a_directory_is_refused() {
 }
 
 #[test]
+fn a_benchmark_named_like_the_logs_directory_is_refused() {
+    refused(
+        |t| t.replace("budget = 2000", "budget = 2000\nname = \"logs\""),
+        &["benchmark[0].name", "`logs`"],
+    );
+}
+
+#[test]
 fn no_jobs_is_refused() {
     let repo = Repo::new();
     let file = repo.experiment("bad", GOOD);
