@@ -59,7 +59,7 @@
 //! +- std band, one colour per method), `logs/` (each cell's `huge run` output) and
 //! `experiment.toml` (the file as last run).
 //!
-//! # Wiring it into the `huge` CLI (actors/main.rs)
+//! # Wiring it into the `huge` CLI (`actors/main.rs`; `actors/cli/main.rs` after the reorganisation)
 //!
 //! Add `huge-experiment.workspace = true` to the root package's `[dependencies]`, this
 //! variant to `enum Command`:
