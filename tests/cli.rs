@@ -183,3 +183,51 @@ fn evaluating_a_run_refuses_a_bad_probability_a_bad_override_and_a_run_without_a
         "eval wrote into the run"
     );
 }
+
+#[test]
+fn the_smoke_experiment_runs_its_grid_once_and_writes_its_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("smoke");
+    let file =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/experiments/smoke.toml");
+    let args = [
+        "experiment",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "2",
+    ];
+    let (code, stderr) = huge(&args, dir.path());
+    assert_eq!(code, 0, "{stderr}");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + 4,
+        "a header and four cells:\n{csv}"
+    );
+    let table = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(table.contains("huge") && table.contains("gcsl"), "{table}");
+    assert!(out.join("curve-four_rooms.png").is_file());
+    // Started again, a finished grid runs nothing and writes the same table.
+    let summaries = || -> Vec<std::time::SystemTime> {
+        ["huge/s0", "huge/s1", "gcsl/s0", "gcsl/s1"]
+            .iter()
+            .map(|cell| {
+                let path = out.join("four_rooms").join(cell).join("summary.json");
+                std::fs::metadata(&path)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+                    .modified()
+                    .unwrap()
+            })
+            .collect()
+    };
+    let before = summaries();
+    let (code, stderr) = huge(&args, dir.path());
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(summaries(), before, "a finished cell ran again: {stderr}");
+    assert_eq!(
+        std::fs::read_to_string(out.join("results.md")).unwrap(),
+        table
+    );
+}

@@ -47,6 +47,27 @@ enum Command {
         #[arg(long)]
         run_dir: Option<PathBuf>,
     },
+    /// Run a grid of runs (benchmarks x methods x seeds) from an experiment file, resumably.
+    Experiment {
+        /// An experiment file, e.g. configs/experiments/d10.toml.
+        file: PathBuf,
+        /// Where the cells and the results go (default: runs/experiments/<name>/ under the
+        /// repository root).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// How many cells run at once.
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        /// List the cells, their commands and their estimated cost; run nothing.
+        #[arg(long, conflicts_with_all = ["print_commands", "collect"])]
+        dry_run: bool,
+        /// Print one shell command per cell (for GNU parallel or a job array); run nothing.
+        #[arg(long, conflicts_with = "collect")]
+        print_commands: bool,
+        /// Only read the cells' run directories and write the results.
+        #[arg(long)]
+        collect: bool,
+    },
     /// Live actors of a multi-process run: rates, policy lag, queues, drops, restarts.
     Status {
         run_dir: PathBuf,
@@ -246,6 +267,24 @@ fn real_main() -> Result<()> {
             index,
             parent,
         } => huge::actor::run_actor(&role, &run_dir, index, parent),
+        Command::Experiment {
+            file,
+            out,
+            jobs,
+            dry_run,
+            print_commands,
+            collect,
+        } => {
+            let options = huge_experiment::ExperimentOptions {
+                file,
+                out,
+                jobs,
+                mode: huge_experiment::Mode::from_flags(dry_run, print_commands, collect)?,
+                huge: std::env::current_exe().context("finding the huge binary")?,
+            };
+            huge_experiment::run_experiment(&options, &mut std::io::stdout().lock())?;
+            Ok(())
+        }
         Command::Report { runs } => {
             let summaries = runs
                 .iter()
