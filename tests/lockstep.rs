@@ -89,6 +89,9 @@ fn a_short_run_learns_to_reach_a_goal_in_the_start_room_within_a_minute() {
         "run.stop_on_success=true",
         "run.success_threshold=0.8",
         "eval.every_episodes=10",
+        // Success read at the end of the horizon: with the original's stop at the goal, an
+        // untrained policy that passes within 0.05 of this near goal already counts as solved.
+        "eval.stop_at_goal=false",
     ];
     let outcome = run_lockstep(
         &config(&overrides),
@@ -175,18 +178,18 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
         (mean(&e.distance) - last.eval_distance).abs() < 1e-4,
         "{e:?} {last:?}"
     );
-    // The first episode's frames: its start and each of its horizon steps.
+    // The first episode's frames: its start and each of its steps (the horizon, or fewer
+    // when it ended at the goal), one CSV row each.
     let pngs = std::fs::read_dir(&frames)
         .unwrap()
         .filter(|f| f.as_ref().unwrap().path().extension() == Some("png".as_ref()))
         .count();
-    assert_eq!(pngs, resolved.rollout.horizon + 1);
-    let csv = std::fs::read_to_string(frames.join("trajectory.csv")).unwrap();
-    assert_eq!(
-        csv.lines().count(),
-        1 + resolved.rollout.horizon + 1,
-        "{csv}"
+    assert!(
+        (2..=resolved.rollout.horizon + 1).contains(&pngs),
+        "{pngs} frames"
     );
+    let csv = std::fs::read_to_string(frames.join("trajectory.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + pngs, "{csv}");
 }
 
 #[test]
@@ -243,6 +246,10 @@ fn every_shipped_config_checks_and_runs_a_few_episodes() {
     let mut names = Vec::new();
     for entry in configs {
         let path = entry.unwrap().path();
+        // configs/experiments/ holds experiment files, not run configs.
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
         let overrides: Vec<String> = [
             "learner.hidden=[16]",
             "selector.hidden=[16]",

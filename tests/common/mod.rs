@@ -23,6 +23,9 @@ pub const SMALL: &[&str] = &[
     "rollout.frontier_start=30",
     "run.success_threshold=0.8",
     "eval.every_episodes=10",
+    // Success read at the end of the horizon: with the original's stop at the goal, an
+    // untrained policy that passes within 0.05 of this near goal already counts as solved.
+    "eval.stop_at_goal=false",
 ];
 
 /// A child process that is killed (SIGKILL) and reaped when the handle drops, so that a test

@@ -43,6 +43,8 @@ pub struct RolloutSettings {
     pub rollout: huge_config::RolloutConfig,
     /// Random episodes, frontier growth and goal choice points.
     pub schedule: Schedule,
+    /// Evaluation episodes end once close to the goal (`eval.stop_at_goal`).
+    pub stop_at_goal: bool,
 }
 
 impl RolloutSettings {
@@ -51,6 +53,7 @@ impl RolloutSettings {
             algorithm: config.run.algorithm,
             rollout: config.rollout.clone(),
             schedule: Schedule::of(config),
+            stop_at_goal: config.eval.stop_at_goal,
         }
     }
 }
@@ -302,16 +305,20 @@ impl RolloutWorker {
         }
     }
 
-    /// An episode of `horizon` steps toward the task's goal, without exploration, in which
-    /// each step acts greedily with probability `greedy_prob` and else samples the policy
-    /// (`huge eval --greedy-prob`: does the policy solve the task when it may sample, as in
-    /// its training episodes?).
+    /// An episode of up to `horizon` steps toward the task's goal, without exploration, in
+    /// which each step acts greedily with probability `greedy_prob` and else samples the
+    /// policy (`huge eval --greedy-prob`: does the policy solve the task when it may sample, as
+    /// in its training episodes?). With `eval.stop_at_goal` it ends at the first state close
+    /// to the goal, as the original's evaluation does.
     pub fn eval_episode_acting(&mut self, greedy_prob: f64) -> Trajectory {
         let horizon = self.settings.rollout.horizon;
         let goal = self.env.final_goal().to_vec();
         let mut trajectory = self.start_trajectory(EpisodeKind::Eval, horizon);
         trajectory.commanded_goal.copy_from_slice(&goal);
         for _ in 0..horizon {
+            if self.settings.stop_at_goal && self.env.close_to_goal(&self.obs, &goal) {
+                break;
+            }
             // Greedy without drawing a number, so that the runs' evaluations stay as they were.
             let greedy = greedy_prob >= 1.0 || self.rng.gen_bool(greedy_prob.max(0.0));
             self.policy

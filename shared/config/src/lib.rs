@@ -320,6 +320,15 @@ pub struct LabelConfig {
 pub struct EvalConfig {
     pub every_episodes: usize,
     pub episodes: usize,
+    /// End an evaluation episode as soon as its state is close to the goal
+    /// (`Env::close_to_goal`) and read success there, as the original's evaluation does;
+    /// false runs every evaluation episode for the whole horizon.
+    #[serde(default = "stop_at_goal_default")]
+    pub stop_at_goal: bool,
+}
+
+fn stop_at_goal_default() -> bool {
+    true
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

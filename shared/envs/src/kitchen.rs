@@ -728,6 +728,16 @@ impl Env for Kitchen {
         self.done_prefix(obs, goal) as f32 / 3.0
     }
 
+    /// The original compares the three joints and the end effector's position (not the done
+    /// flags or the quaternion).
+    fn close_to_goal(&self, obs: &[f32], goal: &[f32]) -> bool {
+        let d2: f32 = [SLIDE, HINGE, MICROWAVE, EE, EE + 1, EE + 2]
+            .iter()
+            .map(|&k| (obs[k] - goal[k]).powi(2))
+            .sum();
+        d2.sqrt() < crate::CLOSE_TO_GOAL
+    }
+
     /// Top-down: floor, counter, the grey cabinet bodies and the dark microwave; each door a
     /// coloured bar at its joint value; the goal's doors as purple outlines; the end effector a
     /// red disc that is larger the higher it is (from 2.5 cm drawn radius at the bottom of its

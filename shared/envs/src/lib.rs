@@ -112,6 +112,10 @@ impl EnvSpec {
     }
 }
 
+/// How close a state must come to the goal for an evaluation episode to end there (the
+/// original's `stopped_thresh`).
+pub const CLOSE_TO_GOAL: f32 = 0.05;
+
 /// A goal-conditioned environment.
 pub trait Env: Send {
     fn spec(&self) -> &EnvSpec;
@@ -138,6 +142,15 @@ pub trait Env: Send {
     /// success toward that goal.
     fn reached(&self, obs: &[f32], goal: &[f32]) -> bool {
         self.success(obs, goal) >= 1.0
+    }
+
+    /// Whether an evaluation episode ends at this state (`eval.stop_at_goal`): the original's
+    /// `states_close`, the goal-space distance to the goal below [`CLOSE_TO_GOAL`]. Envs
+    /// whose original compares other parts override it.
+    fn close_to_goal(&self, obs: &[f32], goal: &[f32]) -> bool {
+        let g = self.spec().goal_of(obs);
+        let d2: f32 = g.iter().zip(goal).map(|(a, b)| (a - b) * (a - b)).sum();
+        d2.sqrt() < CLOSE_TO_GOAL
     }
 
     /// A 64x64 RGB top-down picture of a state, with the goal marked when given.

@@ -1014,6 +1014,11 @@ impl Env for PickPlace {
         &self.goal
     }
 
+    /// The original compares the shaped oracle distance (the goal space holds no heights).
+    fn close_to_goal(&self, obs: &[f32], goal: &[f32]) -> bool {
+        self.oracle_distance(obs, goal) < crate::CLOSE_TO_GOAL
+    }
+
     fn oracle_distance(&self, obs: &[f32], goal: &[f32]) -> f32 {
         let n = self.num_objects();
         let i = self.placed_prefix(obs, goal).min(n - 1);

@@ -582,3 +582,17 @@ fn params_parse_from_toml_with_defaults_and_reject_unknown_fields() {
     assert_eq!(p.targets, KitchenParams::default().targets);
     assert!(toml::from_str::<KitchenParams>("stepsize = 0.03").is_err());
 }
+
+#[test]
+fn an_evaluation_ends_near_the_kitchen_goal_by_joints_and_hand_whatever_the_flags() {
+    let env = Kitchen::default();
+    let g = env.final_goal().to_vec();
+    let mut near = g.clone();
+    // The done flags and the quaternion are not compared; the joints and the hand are.
+    near[3..10].copy_from_slice(&[0.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5]);
+    near[SLIDE] += 0.02;
+    near[EE] += 0.02;
+    assert!(env.close_to_goal(&near, &g));
+    near[MICROWAVE] += 0.05;
+    assert!(!env.close_to_goal(&near, &g), "0.06 from the goal");
+}
