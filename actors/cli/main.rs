@@ -473,7 +473,7 @@ fn read_or_rebuild_summary(run: &std::path::Path) -> Result<huge_report::Summary
     if path.exists() {
         return huge_report::Summary::read(&path);
     }
-    let config = RunConfig::load(&run.join("config.toml"), &[]).with_context(|| {
+    let config = RunDir::at(run).read_config(&[]).with_context(|| {
         format!(
             "{} has no {} and no readable config.toml: is it a run directory?",
             run.display(),
