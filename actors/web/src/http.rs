@@ -622,7 +622,6 @@ async fn answer(
             "annotator_count": count,
             "total_labels": total,
             "success": success,
-            "oracle_agrees": record.oracle_agrees(),
         })))
     })
     .await

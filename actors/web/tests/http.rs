@@ -172,10 +172,6 @@ fn an_answer_is_stored_with_its_context_and_published_once() {
         &json!({"query_id": 7, "annotator": "alice", "answer": "left"}),
     );
     assert_eq!(status, 200, "{body}");
-    assert_eq!(
-        body["oracle_agrees"], true,
-        "(0.4, 0.4) is closer to (0.5, 0.5)"
-    );
     assert_eq!(body["annotator_count"], 1);
     let published = wait_published(&f.handle, 1);
     assert_eq!(published.len(), 1);
@@ -372,4 +368,28 @@ fn unknown_pages_get_a_404_with_a_message() {
     let (status, body) = get(f.labeller.addr(), "/nope");
     assert_eq!(status, 404);
     assert!(body["error"].as_str().unwrap().contains("/nope"));
+}
+
+#[test]
+fn an_answer_never_tells_the_page_whether_the_oracle_agrees() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    f.handle.push(query(9));
+    next_question(addr, "alice");
+    let (status, body) = post(
+        addr,
+        &json!({"query_id": 9, "annotator": "alice", "answer": "right"}),
+    );
+    assert_eq!(status, 200, "{body}");
+    let fields: Vec<&String> = body.as_object().unwrap().keys().collect();
+    assert!(
+        fields.iter().all(|k| !k.contains("oracle")),
+        "the reply tells the annotator about the oracle: {body}"
+    );
+    let rows = Store::open(&f.db).unwrap().all().unwrap();
+    assert_eq!(
+        rows[0].oracle_agrees,
+        Some(false),
+        "the researcher still finds it in the database"
+    );
 }
