@@ -393,3 +393,43 @@ fn an_answer_never_tells_the_page_whether_the_oracle_agrees() {
         "the researcher still finds it in the database"
     );
 }
+
+#[test]
+fn an_answer_without_a_json_content_type_is_refused_with_415_and_stores_nothing() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    f.handle.push(query(4));
+    next_question(addr, "alice");
+    let body = json!({"query_id": 4, "annotator": "alice", "answer": "left"}).to_string();
+    for content_type in [
+        Some("text/plain"),
+        Some("application/x-www-form-urlencoded"),
+        Some("multipart/form-data; boundary=x"),
+        Some("application/jsonp"),
+        None,
+    ] {
+        let headers: Vec<(&str, &str)> =
+            content_type.iter().map(|t| ("Content-Type", *t)).collect();
+        let (status, reply) = http(addr, "POST", "/api/answer", &headers, body.as_bytes());
+        let reply = json_of(&reply);
+        assert_eq!(status, 415, "{content_type:?}: {reply}");
+        assert!(
+            reply["error"]
+                .as_str()
+                .unwrap()
+                .contains("application/json"),
+            "{reply}"
+        );
+    }
+    assert_eq!(Store::open(&f.db).unwrap().count().unwrap(), 0);
+    assert!(f.handle.published().is_empty());
+    // A charset parameter is fine.
+    let (status, reply) = http(
+        addr,
+        "POST",
+        "/api/answer",
+        &[("Content-Type", "Application/JSON; charset=utf-8")],
+        body.as_bytes(),
+    );
+    assert_eq!(status, 200, "{}", String::from_utf8_lossy(&reply));
+}
