@@ -80,6 +80,10 @@ enum Command {
         /// With --web: seconds an annotator has for each question (the page's countdown).
         #[arg(long, default_value_t = 30.0, requires = "web")]
         answer_s: f64,
+        /// With --web: a host name browsers may use besides the labeller's own addresses
+        /// (a public name behind a proxy: NAME, or NAME:PORT); repeatable.
+        #[arg(long = "allow-host", value_name = "NAME", requires = "web")]
+        allow_hosts: Vec<String>,
     },
     /// A scripted annotator: answers a web labeller's questions by the oracle through its HTTP
     /// interface, as a browser would (to test the web path and count labels without people).
@@ -198,6 +202,7 @@ fn real_main() -> Result<()> {
             token,
             overlap,
             answer_s,
+            allow_hosts,
         } => {
             if web {
                 if !answer_s.is_finite() || answer_s < 1.0 {
@@ -208,6 +213,7 @@ fn real_main() -> Result<()> {
                     token,
                     overlap,
                     answer_time: std::time::Duration::from_secs_f64(answer_s),
+                    allowed_hosts: allow_hosts,
                 };
                 huge_web::serve(&run_dir, options)
             } else {

@@ -1,5 +1,6 @@
 //! The HTTP side: axum routes, the token check, the pool and the store behind one lock.
 
+use crate::guard::{Conn, Hosts};
 use crate::pool::{Incoming, Pool, Refusal};
 use crate::run::{read_run_stats, RunStats};
 use crate::store::{answer_name, export_rows, parse_answer, ExportFormat, LabelRecord, Store};
@@ -7,8 +8,9 @@ use crate::transport::{spawn_transport_thread, Renderer, TransportCounters, Tran
 use crate::{Stopper, WebOptions, MAX_BODY_BYTES};
 use anyhow::Result;
 use axum::body::Bytes;
+use axum::extract::connect_info::Connected;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{DefaultBodyLimit, Path, Query, Request, State};
+use axum::extract::{ConnectInfo, DefaultBodyLimit, Path, Query, Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
@@ -155,6 +157,8 @@ pub(crate) struct Shared {
     /// The heartbeat's writer (made at the first beat).
     status: Mutex<Option<StatusWriter>>,
     addr: SocketAddr,
+    /// The Host values requests may name.
+    hosts: Hosts,
 }
 
 impl Shared {
@@ -232,6 +236,7 @@ impl Server {
         stopper: Stopper,
         addr: SocketAddr,
     ) -> Result<Server> {
+        let hosts = Hosts::new(addr, &options.allowed_hosts)?;
         let (labels_tx, labels_rx) = std::sync::mpsc::channel();
         let published = store.published_count()?;
         let pool = Pool::new(
@@ -268,6 +273,7 @@ impl Server {
             stopper,
             status: Mutex::new(None),
             addr,
+            hosts,
         });
         Ok(Server {
             shared,
@@ -330,7 +336,7 @@ impl Server {
             let mut stop = shared.stopper.0.subscribe();
             let mut stop2 = shared.stopper.0.subscribe();
             let server = tokio::spawn(
-                axum::serve(listener, app)
+                axum::serve(listener, app.into_make_service_with_connect_info::<Conn>())
                     .with_graceful_shutdown(async move {
                         let _ = stop.wait_for(|s| *s).await;
                     })
@@ -373,7 +379,7 @@ fn router(shared: Arc<Shared>) -> Router {
         .route("/export.json", get(export_json))
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
-        .layer(axum::middleware::from_fn_with_state(shared.clone(), auth))
+        .layer(axum::middleware::from_fn_with_state(shared.clone(), guard))
         .with_state(shared)
 }
 
@@ -400,19 +406,73 @@ fn same(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-async fn auth(State(shared): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+impl Connected<axum::serve::IncomingStream<'_, tokio::net::TcpListener>> for Conn {
+    fn connect_info(stream: axum::serve::IncomingStream<'_, tokio::net::TcpListener>) -> Conn {
+        let remote = *stream.remote_addr();
+        Conn {
+            local: stream.io().local_addr().unwrap_or(remote),
+            remote,
+        }
+    }
+}
+
+/// A Host the labeller does not answer to (421 Misdirected Request).
+fn misdirected(message: impl Into<String>) -> ApiError {
+    ApiError::new(StatusCode::MISDIRECTED_REQUEST, message)
+}
+
+/// The rules every request meets before its route sees it (see the crate doc): the Host
+/// allow-list, then the access token.
+fn check_request(shared: &Shared, request: &Request) -> Result<(), ApiError> {
+    let conn = request
+        .extensions()
+        .get::<ConnectInfo<Conn>>()
+        .map(|c| &c.0);
+    let mut hosts = request.headers().get_all(header::HOST).iter();
+    let host = match (hosts.next(), hosts.next()) {
+        (Some(h), None) => h
+            .to_str()
+            .map_err(|_| misdirected("the Host header is not text"))?,
+        (None, _) => {
+            return Err(misdirected(
+                "no Host header: send the address you reached the labeller at",
+            ))
+        }
+        (Some(_), Some(_)) => return Err(ApiError::bad("more than one Host header")),
+    };
+    let shown: String = host.chars().take(100).collect();
+    let foreign = || {
+        misdirected(format!(
+            "Host `{shown}` is not this labeller's address: open the URL `huge label --web` \
+             printed (a name of this machine, or one behind a proxy, needs --allow-host NAME)"
+        ))
+    };
+    if !shared.hosts.allows(host, conn) {
+        return Err(foreign());
+    }
+    if let Some(authority) = request.uri().authority() {
+        if !shared.hosts.allows(authority.as_str(), conn) {
+            return Err(foreign());
+        }
+    }
     if let Some(expected) = &shared.options.token {
         let given = presented_token(request.uri().query(), request.headers());
         if !given.is_some_and(|g| same(g.as_bytes(), expected.as_bytes())) {
-            return ApiError::new(
+            return Err(ApiError::new(
                 StatusCode::UNAUTHORIZED,
                 "missing or wrong access token: open the URL the labeller printed \
                  (it ends in ?token=...), or send an X-Huge-Token header",
-            )
-            .into_response();
+            ));
         }
     }
-    next.run(request).await
+    Ok(())
+}
+
+async fn guard(State(shared): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+    match check_request(&shared, &request) {
+        Ok(()) => next.run(request).await,
+        Err(e) => e.into_response(),
+    }
 }
 
 async fn page() -> Response {

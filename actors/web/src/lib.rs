@@ -33,6 +33,7 @@
 //! Bad requests (unknown or expired question, a second answer, malformed JSON, a body over
 //! 16 KiB) get a 4xx with `{"error": "..."}` and change nothing.
 
+mod guard;
 mod http;
 pub mod pool;
 mod run;
@@ -40,6 +41,7 @@ pub mod scripted;
 pub mod transport;
 
 /// The durable label store (its own crate: the goal-selector trainer reads it back).
+pub use guard::check_host_name;
 pub use huge_labels as store;
 pub use huge_labels::{export, ExportFormat, LabelRecord, Store, StoredLabel, DB_FILE};
 pub use run::{check_bind, read_run_stats, serve, RunStats, ServeOptions};
@@ -65,6 +67,10 @@ pub struct WebOptions {
     pub bind: SocketAddr,
     /// Access token every request must carry; required on any address but loopback.
     pub token: Option<String>,
+    /// Host names a request may name besides the labeller's own addresses (`--allow-host`):
+    /// a public name behind a proxy. `NAME` allows `NAME` and `NAME:PORT` (the bound port),
+    /// `NAME:PORT` exactly that.
+    pub allowed_hosts: Vec<String>,
     /// Annotators per question (1: each question to one annotator; more: agreement).
     pub overlap: usize,
     /// Answer time an annotator gets (the countdown): 30 s.
@@ -98,6 +104,7 @@ impl WebOptions {
         WebOptions {
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
             token: None,
+            allowed_hosts: Vec::new(),
             overlap: 1,
             answer_time: Duration::from_secs(30),
             lease_margin: Duration::from_secs(5),
@@ -145,6 +152,9 @@ impl Labeller {
         transport: TransportFactory,
     ) -> Result<Labeller> {
         check_bind(options.bind, options.token.as_deref())?;
+        for name in &options.allowed_hosts {
+            check_host_name(name)?;
+        }
         let store = Store::open(&options.db_path)?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)

@@ -19,6 +19,8 @@ pub struct ServeOptions {
     pub overlap: usize,
     /// The countdown of each question (`--answer-s`, the paper's 30 s).
     pub answer_time: Duration,
+    /// Host names browsers may use besides the labeller's own addresses (`--allow-host`).
+    pub allowed_hosts: Vec<String>,
 }
 
 impl Default for ServeOptions {
@@ -28,6 +30,7 @@ impl Default for ServeOptions {
             token: None,
             overlap: 1,
             answer_time: Duration::from_secs(30),
+            allowed_hosts: Vec::new(),
         }
     }
 }
@@ -95,6 +98,7 @@ pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
     web.token = options.token;
     web.overlap = options.overlap;
     web.answer_time = options.answer_time;
+    web.allowed_hosts = options.allowed_hosts;
     web.query_expiry = Some(Duration::from_secs_f64(config.pipeline.query_timeout_s));
     web.run_dir = Some(PathBuf::from(run_dir));
     web.heartbeat = Duration::from_secs_f64(config.pipeline.heartbeat_s.max(0.05));

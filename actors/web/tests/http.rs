@@ -9,7 +9,93 @@ use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
-/// One HTTP/1.1 request with `Connection: close`; returns (status, body).
+/// A response: its status, its header lines (names in lower case) and its body.
+struct Reply {
+    status: u16,
+    headers: Vec<(String, String)>,
+    body: Vec<u8>,
+}
+
+impl Reply {
+    fn header(&self, name: &str) -> Option<&str> {
+        self.headers
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| v.as_str())
+    }
+}
+
+/// Sends `raw` as it is on a new connection and reads the response until the server closes.
+fn exchange(addr: SocketAddr, raw: &[u8]) -> Reply {
+    let mut stream = TcpStream::connect(addr).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    stream.write_all(raw).unwrap();
+    let mut raw = Vec::new();
+    let _ = stream.read_to_end(&mut raw);
+    parse_reply(&raw)
+}
+
+fn parse_reply(raw: &[u8]) -> Reply {
+    let split = raw
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .unwrap_or_else(|| panic!("no response head in {:?}", String::from_utf8_lossy(raw)));
+    let head = String::from_utf8_lossy(&raw[..split]);
+    let mut lines = head.split("\r\n");
+    let status: u16 = lines
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let headers: Vec<(String, String)> = lines
+        .filter_map(|l| l.split_once(':'))
+        .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_owned()))
+        .collect();
+    let mut body = raw[split + 4..].to_vec();
+    if headers
+        .iter()
+        .any(|(k, v)| k == "transfer-encoding" && v.contains("chunked"))
+    {
+        body = dechunk(&body);
+    }
+    Reply {
+        status,
+        headers,
+        body,
+    }
+}
+
+/// One HTTP/1.1 request with `Connection: close` and `Host: addr` (unless `headers` has a
+/// Host); returns the whole reply.
+fn request(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: &[u8],
+) -> Reply {
+    let mut head = format!(
+        "{method} {path} HTTP/1.1\r\nConnection: close\r\nContent-Length: {}\r\n",
+        body.len()
+    );
+    if !headers.iter().any(|(k, _)| k.eq_ignore_ascii_case("host")) {
+        head.push_str(&format!("Host: {addr}\r\n"));
+    }
+    for (k, v) in headers {
+        head.push_str(&format!("{k}: {v}\r\n"));
+    }
+    head.push_str("\r\n");
+    let mut raw = head.into_bytes();
+    raw.extend_from_slice(body);
+    exchange(addr, &raw)
+}
+
+/// [`request`]'s status and body.
 fn http(
     addr: SocketAddr,
     method: &str,
@@ -17,39 +103,8 @@ fn http(
     headers: &[(&str, &str)],
     body: &[u8],
 ) -> (u16, Vec<u8>) {
-    let mut stream = TcpStream::connect(addr).unwrap();
-    stream
-        .set_read_timeout(Some(Duration::from_secs(10)))
-        .unwrap();
-    let mut head = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n",
-        body.len()
-    );
-    for (k, v) in headers {
-        head.push_str(&format!("{k}: {v}\r\n"));
-    }
-    head.push_str("\r\n");
-    stream.write_all(head.as_bytes()).unwrap();
-    stream.write_all(body).unwrap();
-    let mut raw = Vec::new();
-    let _ = stream.read_to_end(&mut raw);
-    let split = raw
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .expect("a response head");
-    let status_line = String::from_utf8_lossy(&raw[..split]);
-    let status: u16 = status_line
-        .split_whitespace()
-        .nth(1)
-        .unwrap()
-        .parse()
-        .unwrap();
-    let head_text = status_line.to_ascii_lowercase();
-    let mut body = raw[split + 4..].to_vec();
-    if head_text.contains("transfer-encoding: chunked") {
-        body = dechunk(&body);
-    }
-    (status, body)
+    let r = request(addr, method, path, headers, body);
+    (r.status, r.body)
 }
 
 fn dechunk(mut raw: &[u8]) -> Vec<u8> {
@@ -432,4 +487,128 @@ fn an_answer_without_a_json_content_type_is_refused_with_415_and_stores_nothing(
         body.as_bytes(),
     );
     assert_eq!(status, 200, "{}", String::from_utf8_lossy(&reply));
+}
+
+/// A 4xx whose body is `{"error": "..."}`, not empty.
+fn assert_refused(r: &Reply, expected: &[u16], what: &str) {
+    let body = json_of(&r.body);
+    assert!(
+        expected.contains(&r.status) && body["error"].as_str().is_some_and(|e| !e.is_empty()),
+        "{what}: got {} {body}",
+        r.status
+    );
+}
+
+#[test]
+fn a_request_with_a_foreign_host_is_refused_and_changes_nothing() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    let port = addr.port();
+    f.handle.push(query(6));
+    next_question(addr, "alice");
+    let answer = json!({"query_id": 6, "annotator": "alice", "answer": "left"}).to_string();
+    let foreign = [
+        "evil.example.com".to_owned(),
+        format!("evil.example.com:{port}"),
+        format!("127.0.0.1.evil.example.com:{port}"),
+        "127.0.0.1".to_owned(),
+        "127.0.0.1:1".to_owned(),
+        "localhost".to_owned(),
+        format!("localhost:{port}.evil.example.com"),
+        String::new(),
+    ];
+    for host in &foreign {
+        let r = request(addr, "GET", "/", &[("Host", host)], b"");
+        assert_refused(&r, &[421, 403], &format!("GET / with Host {host:?}"));
+        let r = request(
+            addr,
+            "GET",
+            "/api/next?annotator=bob",
+            &[("Host", host)],
+            b"",
+        );
+        assert_refused(
+            &r,
+            &[421, 403],
+            &format!("GET /api/next with Host {host:?}"),
+        );
+        let r = request(
+            addr,
+            "POST",
+            "/api/answer",
+            &[("Host", host), ("Content-Type", "application/json")],
+            answer.as_bytes(),
+        );
+        assert_refused(&r, &[421, 403], &format!("POST with Host {host:?}"));
+    }
+    // Two Host headers, the first one right.
+    let two = format!(
+        "GET /api/status HTTP/1.1\r\nHost: {addr}\r\nHost: evil.example.com\r\nConnection: close\r\n\r\n"
+    );
+    assert_refused(
+        &exchange(addr, two.as_bytes()),
+        &[400, 421, 403],
+        "two Hosts",
+    );
+    let none = "GET /api/status HTTP/1.1\r\nConnection: close\r\n\r\n";
+    assert_refused(
+        &exchange(addr, none.as_bytes()),
+        &[400, 421, 403],
+        "no Host",
+    );
+    assert_eq!(Store::open(&f.db).unwrap().count().unwrap(), 0);
+    assert!(f.handle.published().is_empty());
+    for host in [
+        format!("127.0.0.1:{port}"),
+        format!("localhost:{port}"),
+        format!("LocalHost:{port}"),
+        format!("[::1]:{port}"),
+    ] {
+        let r = request(addr, "GET", "/api/status", &[("Host", &host)], b"");
+        assert_eq!(r.status, 200, "Host {host}");
+    }
+    let (status, reply) = post(addr, &serde_json::from_str(&answer).unwrap());
+    assert_eq!(status, 200, "{reply}");
+}
+
+#[test]
+fn host_names_given_in_the_options_are_allowed_too() {
+    let f = start(|o| {
+        o.allowed_hosts = vec!["Labels.Example.org".into(), "proxy.example.org:8443".into()];
+    });
+    let addr = f.labeller.addr();
+    let port = addr.port();
+    for (host, allowed) in [
+        ("labels.example.org".to_owned(), true),
+        (format!("labels.example.org:{port}"), true),
+        ("proxy.example.org:8443".to_owned(), true),
+        ("proxy.example.org".to_owned(), false),
+        (format!("proxy.example.org:{port}"), false),
+        ("other.example.org".to_owned(), false),
+        ("labels.example.org:1".to_owned(), false),
+    ] {
+        let r = request(addr, "GET", "/api/status", &[("Host", &host)], b"");
+        if allowed {
+            assert_eq!(r.status, 200, "Host {host}");
+        } else {
+            assert_refused(&r, &[421, 403], &format!("Host {host}"));
+        }
+    }
+    for bad in [
+        "http://labels.example.org",
+        "labels.example.org/x",
+        "",
+        "a b",
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut options = WebOptions::new(dir.path().join("labels.sqlite"));
+        options.bind = "127.0.0.1:0".parse().unwrap();
+        options.allowed_hosts = vec![bad.into()];
+        let (transport, _handle) = MemoryTransport::new();
+        let env = Box::new(FourRooms::new(FourRoomsParams::default()).unwrap());
+        assert!(
+            Labeller::start(options, env, transport.factory()).is_err(),
+            "allowed host {bad:?}"
+        );
+    }
 }
