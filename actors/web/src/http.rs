@@ -422,7 +422,7 @@ fn misdirected(message: impl Into<String>) -> ApiError {
 }
 
 /// The rules every request meets before its route sees it (see the crate doc): the Host
-/// allow-list, then the access token.
+/// allow-list, the Origin (and `Sec-Fetch-Site`) rule, then the access token.
 fn check_request(shared: &Shared, request: &Request) -> Result<(), ApiError> {
     let conn = request
         .extensions()
@@ -453,6 +453,44 @@ fn check_request(shared: &Shared, request: &Request) -> Result<(), ApiError> {
     if let Some(authority) = request.uri().authority() {
         if !shared.hosts.allows(authority.as_str(), conn) {
             return Err(foreign());
+        }
+    }
+    if let Some(origin) = request.headers().get(header::ORIGIN) {
+        let ok = origin
+            .to_str()
+            .is_ok_and(|o| shared.hosts.allows_origin(o, conn));
+        if !ok {
+            let shown: String = String::from_utf8_lossy(origin.as_bytes())
+                .chars()
+                .take(100)
+                .collect();
+            return Err(ApiError::new(
+                StatusCode::FORBIDDEN,
+                format!(
+                    "Origin `{shown}` is not this labeller's page: requests from other sites' \
+                     pages are refused"
+                ),
+            ));
+        }
+    }
+    // Browsers say where a request comes from; only the page itself may be opened from
+    // elsewhere (a link), everything else must come from the page.
+    let navigation = matches!(request.uri().path(), "/" | "/index.html");
+    if !navigation {
+        let site = request
+            .headers()
+            .get("sec-fetch-site")
+            .and_then(|v| v.to_str().ok())
+            .map(|v| v.trim().to_ascii_lowercase());
+        if let Some(site @ ("cross-site" | "same-site")) = site.as_deref() {
+            return Err(ApiError::new(
+                StatusCode::FORBIDDEN,
+                format!(
+                    "a {site} request (Sec-Fetch-Site): only the labeller's own page may call \
+                     {}",
+                    request.uri().path()
+                ),
+            ));
         }
     }
     if let Some(expected) = &shared.options.token {

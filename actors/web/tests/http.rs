@@ -612,3 +612,76 @@ fn host_names_given_in_the_options_are_allowed_too() {
         );
     }
 }
+
+#[test]
+fn a_request_from_another_sites_page_is_refused_with_403_and_stores_nothing() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    let port = addr.port();
+    f.handle.push(query(10));
+    next_question(addr, "alice");
+    let answer = json!({"query_id": 10, "annotator": "alice", "answer": "left"}).to_string();
+    let json_type = ("Content-Type", "application/json");
+    for origin in [
+        "http://evil.example.com".to_owned(),
+        "null".to_owned(),
+        "http://127.0.0.1:1".to_owned(),
+        format!("http://localhost:{port}.evil.example.com"),
+        format!("http://127.0.0.1:{port}/path"),
+        format!("ftp://127.0.0.1:{port}"),
+    ] {
+        let r = request(
+            addr,
+            "POST",
+            "/api/answer",
+            &[json_type, ("Origin", &origin)],
+            answer.as_bytes(),
+        );
+        assert_refused(&r, &[403], &format!("Origin {origin}"));
+        let r = request(
+            addr,
+            "GET",
+            "/api/next?annotator=alice",
+            &[("Origin", &origin)],
+            b"",
+        );
+        assert_refused(&r, &[403], &format!("GET with Origin {origin}"));
+    }
+    for site in ["cross-site", "same-site"] {
+        let r = request(
+            addr,
+            "POST",
+            "/api/answer",
+            &[json_type, ("Sec-Fetch-Site", site)],
+            answer.as_bytes(),
+        );
+        assert_refused(&r, &[403], &format!("Sec-Fetch-Site {site}"));
+        let r = request(
+            addr,
+            "GET",
+            "/export.json",
+            &[("Sec-Fetch-Site", site)],
+            b"",
+        );
+        assert_refused(&r, &[403], &format!("export with Sec-Fetch-Site {site}"));
+    }
+    assert_eq!(Store::open(&f.db).unwrap().count().unwrap(), 0);
+    assert!(f.handle.published().is_empty());
+    // A link from another site may open the page itself.
+    let (status, _) = http(addr, "GET", "/", &[("Sec-Fetch-Site", "cross-site")], b"");
+    assert_eq!(status, 200);
+    // The page's own requests carry its origin.
+    let origin = format!("http://127.0.0.1:{port}");
+    let r = request(
+        addr,
+        "POST",
+        "/api/answer",
+        &[
+            json_type,
+            ("Origin", &origin),
+            ("Sec-Fetch-Site", "same-origin"),
+        ],
+        answer.as_bytes(),
+    );
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+}
