@@ -59,6 +59,40 @@ pub fn check_host_name(entry: &str) -> Result<String> {
     Ok(e)
 }
 
+/// 128 bits from the operating system's generator, as 32 hex digits (the operator key, an
+/// annotator's cookie).
+pub(crate) fn random_key() -> String {
+    use rand::RngCore;
+    let mut bytes = [0u8; 16];
+    rand::rngs::OsRng.fill_bytes(&mut bytes);
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Checks an operator key given in the options: at least 16 characters that fit in a URL.
+pub(crate) fn check_key(key: &str) -> Result<String> {
+    let ok = key.len() >= 16
+        && key
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"-_.~".contains(&b));
+    if !ok {
+        bail!("the operator key must be at least 16 letters, digits or - _ . ~");
+    }
+    Ok(key.to_owned())
+}
+
+/// Constant-time equality of two secrets.
+pub(crate) fn same(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// The value of query parameter `name` (the first one), not decoded: the secrets it carries
+/// are URL-safe.
+pub(crate) fn query_param<'a>(query: Option<&'a str>, name: &str) -> Option<&'a str> {
+    query?
+        .split('&')
+        .find_map(|pair| pair.strip_prefix(name)?.strip_prefix('='))
+}
+
 /// The Host values this labeller answers to.
 #[derive(Clone, Debug)]
 pub(crate) struct Hosts {

@@ -1,6 +1,6 @@
 //! The HTTP side: axum routes, the token check, the pool and the store behind one lock.
 
-use crate::guard::{Conn, Hosts};
+use crate::guard::{query_param, same, Conn, Hosts};
 use crate::pool::{Incoming, Pool, Refusal};
 use crate::run::{read_run_stats, RunStats};
 use crate::store::{answer_name, export_rows, parse_answer, ExportFormat, LabelRecord, Store};
@@ -159,6 +159,8 @@ pub(crate) struct Shared {
     addr: SocketAddr,
     /// The Host values requests may name.
     hosts: Hosts,
+    /// Opens the export; lets a request answer as any annotator.
+    operator_key: String,
 }
 
 impl Shared {
@@ -237,6 +239,10 @@ impl Server {
         addr: SocketAddr,
     ) -> Result<Server> {
         let hosts = Hosts::new(addr, &options.allowed_hosts)?;
+        let operator_key = options
+            .operator_key
+            .clone()
+            .ok_or_else(|| anyhow::anyhow!("no operator key"))?;
         let (labels_tx, labels_rx) = std::sync::mpsc::channel();
         let published = store.published_count()?;
         let pool = Pool::new(
@@ -274,6 +280,7 @@ impl Server {
             status: Mutex::new(None),
             addr,
             hosts,
+            operator_key,
         });
         Ok(Server {
             shared,
@@ -385,12 +392,8 @@ fn router(shared: Arc<Shared>) -> Router {
 
 /// The request's token: `?token=`, `X-Huge-Token`, or `Authorization: Bearer`.
 fn presented_token<'a>(query: Option<&'a str>, headers: &'a HeaderMap) -> Option<&'a str> {
-    if let Some(q) = query {
-        for pair in q.split('&') {
-            if let Some(v) = pair.strip_prefix("token=") {
-                return Some(v);
-            }
-        }
+    if let Some(v) = query_param(query, "token") {
+        return Some(v);
     }
     if let Some(v) = headers.get("x-huge-token").and_then(|v| v.to_str().ok()) {
         return Some(v.trim());
@@ -402,8 +405,15 @@ fn presented_token<'a>(query: Option<&'a str>, headers: &'a HeaderMap) -> Option
         .map(str::trim)
 }
 
-fn same(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+/// True if the request carries the operator key (`?key=` or `X-Huge-Operator-Key`).
+fn is_operator(shared: &Shared, query: Option<&str>, headers: &HeaderMap) -> bool {
+    let given = query_param(query, "key").or_else(|| {
+        headers
+            .get("x-huge-operator-key")
+            .and_then(|v| v.to_str().ok())
+            .map(str::trim)
+    });
+    given.is_some_and(|g| same(g.as_bytes(), shared.operator_key.as_bytes()))
 }
 
 impl Connected<axum::serve::IncomingStream<'_, tokio::net::TcpListener>> for Conn {
@@ -827,12 +837,35 @@ async fn export_in(shared: Arc<Shared>, format: ExportFormat) -> Result<Response
         .into_response())
 }
 
-async fn export_csv(State(shared): State<Arc<Shared>>) -> Result<Response, ApiError> {
-    export_in(shared, ExportFormat::Csv).await
+async fn export_in_for(
+    shared: Arc<Shared>,
+    request: Request,
+    format: ExportFormat,
+) -> Result<Response, ApiError> {
+    // The export holds every annotator's answers and the oracle's verdicts: for the operator
+    // only, not for the annotators (who hold the token) nor other local users.
+    if !is_operator(&shared, request.uri().query(), request.headers()) {
+        return Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "the export needs the operator key `huge label --web` printed at start \
+             (?key=... or an X-Huge-Operator-Key header)",
+        ));
+    }
+    export_in(shared, format).await
 }
 
-async fn export_json(State(shared): State<Arc<Shared>>) -> Result<Response, ApiError> {
-    export_in(shared, ExportFormat::Json).await
+async fn export_csv(
+    State(shared): State<Arc<Shared>>,
+    request: Request,
+) -> Result<Response, ApiError> {
+    export_in_for(shared, request, ExportFormat::Csv).await
+}
+
+async fn export_json(
+    State(shared): State<Arc<Shared>>,
+    request: Request,
+) -> Result<Response, ApiError> {
+    export_in_for(shared, request, ExportFormat::Json).await
 }
 
 /// Percent-encodes a query parameter's value.

@@ -67,6 +67,9 @@ pub struct WebOptions {
     pub bind: SocketAddr,
     /// Access token every request must carry; required on any address but loopback.
     pub token: Option<String>,
+    /// The operator key: it opens the export and lets a request answer as any annotator.
+    /// None: 128 random bits, new for each labeller process ([`Labeller::operator_key`]).
+    pub operator_key: Option<String>,
     /// Host names a request may name besides the labeller's own addresses (`--allow-host`):
     /// a public name behind a proxy. `NAME` allows `NAME` and `NAME:PORT` (the bound port),
     /// `NAME:PORT` exactly that.
@@ -105,6 +108,7 @@ impl WebOptions {
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
             token: None,
             allowed_hosts: Vec::new(),
+            operator_key: None,
             overlap: 1,
             answer_time: Duration::from_secs(30),
             lease_margin: Duration::from_secs(5),
@@ -139,6 +143,7 @@ impl Stopper {
 pub struct Labeller {
     addr: SocketAddr,
     token: Option<String>,
+    operator_key: String,
     stopper: Stopper,
     thread: Option<JoinHandle<Result<()>>>,
 }
@@ -147,7 +152,7 @@ impl Labeller {
     /// Checks the options, opens the database, binds the address and starts serving;
     /// returns once requests are accepted.
     pub fn start(
-        options: WebOptions,
+        mut options: WebOptions,
         env: Box<dyn Env>,
         transport: TransportFactory,
     ) -> Result<Labeller> {
@@ -170,6 +175,11 @@ impl Labeller {
         let (stop_tx, _) = tokio::sync::watch::channel(false);
         let stopper = Stopper(Arc::new(stop_tx));
         let token = options.token.clone();
+        let operator_key = match &options.operator_key {
+            Some(k) => guard::check_key(k)?,
+            None => guard::random_key(),
+        };
+        options.operator_key = Some(operator_key.clone());
         let server = http::Server::new(options, env, store, transport, stopper.clone(), addr)?;
         let thread = std::thread::Builder::new()
             .name("web-labeller".into())
@@ -178,6 +188,7 @@ impl Labeller {
         Ok(Labeller {
             addr,
             token,
+            operator_key,
             stopper,
             thread: Some(thread),
         })
@@ -203,6 +214,27 @@ impl Labeller {
             format!("?{}", params.join("&"))
         };
         format!("http://{}/{query}", self.addr)
+    }
+
+    /// The operator key (see [`WebOptions::operator_key`]).
+    pub fn operator_key(&self) -> &str {
+        &self.operator_key
+    }
+
+    /// The export's address, with the operator key (and the token, if any).
+    pub fn export_url(&self, format: ExportFormat) -> String {
+        let file = match format {
+            ExportFormat::Csv => "export.csv",
+            ExportFormat::Json => "export.json",
+        };
+        let token = match &self.token {
+            Some(t) => format!("&token={t}"),
+            None => String::new(),
+        };
+        format!(
+            "http://{}/{file}?key={}{token}",
+            self.addr, self.operator_key
+        )
     }
 
     pub fn stopper(&self) -> Stopper {

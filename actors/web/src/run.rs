@@ -112,6 +112,14 @@ pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
     eprintln!("labels are stored in {}", run.labels_db().display());
     println!("{}", labeller.url(None));
     eprintln!("open it with ?annotator=NAME added (or type a name on the page); Ctrl-C stops");
+    // The operator key is this process's (random, never written to disk): it opens every
+    // answer and lets its holder answer as anyone, so it goes to the operator's terminal only.
+    eprintln!(
+        "the labels so far, for you only (the key is new for each start of the labeller): {} \
+         or {}",
+        labeller.export_url(crate::ExportFormat::Csv),
+        labeller.export_url(crate::ExportFormat::Json)
+    );
     labeller.join()?;
     eprintln!("web labeller detached");
     Ok(())

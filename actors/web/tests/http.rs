@@ -406,12 +406,13 @@ fn the_export_has_every_row_in_csv_and_json() {
         addr,
         &json!({"query_id": 8, "annotator": "alice", "answer": "dont_know"}),
     );
-    let (status, csv) = http(addr, "GET", "/export.csv", &[], b"");
+    let key = f.labeller.operator_key().to_owned();
+    let (status, csv) = http(addr, "GET", &format!("/export.csv?key={key}"), &[], b"");
     assert_eq!(status, 200);
     let csv = String::from_utf8(csv).unwrap();
     assert_eq!(csv.lines().count(), 2, "{csv}");
     assert!(csv.lines().nth(1).unwrap().contains(",dont_know,alice,"));
-    let (status, body) = get(addr, "/export.json");
+    let (status, body) = get(addr, &format!("/export.json?key={key}"));
     assert_eq!(status, 200);
     assert_eq!(body[0]["answer"], "dont_know");
     assert_eq!(body[0]["left_state"], json!([0.4, 0.4]));
@@ -684,4 +685,52 @@ fn a_request_from_another_sites_page_is_refused_with_403_and_stores_nothing() {
         answer.as_bytes(),
     );
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+}
+
+#[test]
+fn the_export_needs_the_operator_key_the_labeller_printed() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    f.handle.push(query(12));
+    next_question(addr, "alice");
+    post(
+        addr,
+        &json!({"query_id": 12, "annotator": "alice", "answer": "left"}),
+    );
+    let key = f.labeller.operator_key().to_owned();
+    assert!(
+        key.len() == 32 && key.bytes().all(|b| b.is_ascii_hexdigit()),
+        "128 random bits: {key}"
+    );
+    for path in ["/export.csv", "/export.json"] {
+        assert_refused(&request(addr, "GET", path, &[], b""), &[401, 403], path);
+        let wrong = format!("{path}?key=0123456789abcdef0123456789abcdef");
+        assert_refused(&request(addr, "GET", &wrong, &[], b""), &[401, 403], &wrong);
+        let r = request(addr, "GET", path, &[("X-Huge-Operator-Key", &key)], b"");
+        assert_eq!(r.status, 200, "{path} with the key in a header");
+    }
+    let url = f.labeller.export_url(huge_web::ExportFormat::Json);
+    let path = &url[url.find("/export.json").expect(&url)..];
+    let (status, rows) = get(addr, path);
+    assert_eq!((status, rows[0]["answer"].as_str()), (200, Some("left")));
+    let other = start(|_| {});
+    assert_ne!(other.labeller.operator_key(), key, "a key per labeller");
+}
+
+#[test]
+fn with_a_token_the_export_needs_the_operator_key_as_well() {
+    let f = start(|o| o.token = Some("s3cret".into()));
+    let addr = f.labeller.addr();
+    let r = request(addr, "GET", "/export.json?token=s3cret", &[], b"");
+    assert_refused(&r, &[401, 403], "the annotators' token alone");
+    let key = f.labeller.operator_key().to_owned();
+    let (status, _) = get(addr, &format!("/export.json?token=s3cret&key={key}"));
+    assert_eq!(status, 200);
+    let r = request(addr, "GET", &format!("/export.json?key={key}"), &[], b"");
+    assert_eq!(r.status, 401, "the key does not replace the token");
+    let url = f.labeller.export_url(huge_web::ExportFormat::Csv);
+    assert!(
+        url.contains("token=s3cret") && url.contains(&format!("key={key}")),
+        "{url}"
+    );
 }
