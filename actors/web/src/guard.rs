@@ -2,7 +2,7 @@
 //! (against other sites' pages), and the connection a request came on.
 
 use anyhow::{bail, Result};
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::net::{IpAddr, SocketAddr};
 
 /// The connection a request came on; the serve loop puts it into every request's extensions.
@@ -146,6 +146,93 @@ impl Hosts {
     }
 }
 
+/// Why a request may not act as an annotator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum NotYours {
+    /// Another browser holds the name.
+    Taken,
+    /// Nobody holds it yet: the browser must visit `GET /api/next` first.
+    Unclaimed,
+    /// The labeller holds as many names as it may.
+    Full,
+}
+
+/// Which browser holds which annotator name: a random cookie per name, issued by the
+/// first `GET /api/next` that names it. In memory only: a restarted labeller issues new
+/// cookies (first come, first served again).
+pub(crate) struct Annotators {
+    by_name: HashMap<String, String>,
+    by_cookie: HashMap<String, String>,
+    max: usize,
+}
+
+impl Annotators {
+    pub(crate) fn new(max: usize) -> Annotators {
+        Annotators {
+            by_name: HashMap::new(),
+            by_cookie: HashMap::new(),
+            max,
+        }
+    }
+
+    /// Names bound so far.
+    pub(crate) fn len(&self) -> usize {
+        self.by_name.len()
+    }
+
+    fn holds(&self, name: &str, cookie: Option<&str>) -> bool {
+        cookie
+            .and_then(|c| self.by_cookie.get(c))
+            .is_some_and(|n| n == name)
+    }
+
+    /// A visit as `name` with `cookie`: Ok(None) if the cookie holds the name, Ok(Some(new
+    /// cookie)) if nobody held it and now this browser does.
+    pub(crate) fn claim(
+        &mut self,
+        name: &str,
+        cookie: Option<&str>,
+    ) -> Result<Option<String>, NotYours> {
+        if self.holds(name, cookie) {
+            return Ok(None);
+        }
+        if self.by_name.contains_key(name) {
+            return Err(NotYours::Taken);
+        }
+        if self.by_name.len() >= self.max {
+            return Err(NotYours::Full);
+        }
+        let fresh = random_key();
+        self.by_name.insert(name.to_owned(), fresh.clone());
+        self.by_cookie.insert(fresh.clone(), name.to_owned());
+        Ok(Some(fresh))
+    }
+
+    /// An answer as `name` with `cookie`: only the browser holding the name may give it.
+    pub(crate) fn check(&self, name: &str, cookie: Option<&str>) -> Result<(), NotYours> {
+        if self.holds(name, cookie) {
+            Ok(())
+        } else if self.by_name.contains_key(name) {
+            Err(NotYours::Taken)
+        } else {
+            Err(NotYours::Unclaimed)
+        }
+    }
+}
+
+/// The value of cookie `name` among a request's `Cookie` headers.
+pub(crate) fn cookie_value<'a>(headers: &'a axum::http::HeaderMap, name: &str) -> Option<&'a str> {
+    headers
+        .get_all(axum::http::header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .find_map(|pair| {
+            let (k, v) = pair.trim().split_once('=')?;
+            (k.trim() == name).then(|| v.trim().trim_matches('"'))
+        })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -193,5 +280,26 @@ mod tests {
         assert!(hosts.allows("192.168.1.5:8080", Some(&conn)));
         assert!(!hosts.allows("192.168.1.6:8080", Some(&conn)));
         assert!(!hosts.allows("192.168.1.5:8080", None));
+    }
+}
+
+#[cfg(test)]
+mod annotator_tests {
+    use super::*;
+
+    #[test]
+    fn a_name_is_held_by_the_first_cookie_and_no_other() {
+        let mut a = Annotators::new(2);
+        let alice = a.claim("alice", None).unwrap().unwrap();
+        assert_eq!(a.claim("alice", Some(&alice)), Ok(None));
+        assert_eq!(a.claim("alice", None), Err(NotYours::Taken));
+        assert_eq!(a.claim("alice", Some("forged")), Err(NotYours::Taken));
+        assert_eq!(a.check("alice", Some(&alice)), Ok(()));
+        assert_eq!(a.check("bob", Some(&alice)), Err(NotYours::Unclaimed));
+        let bob = a.claim("bob", Some(&alice)).unwrap().unwrap();
+        assert_ne!(bob, alice, "a new name gets a cookie of its own");
+        assert_eq!(a.check("alice", Some(&bob)), Err(NotYours::Taken));
+        assert_eq!(a.claim("carol", None), Err(NotYours::Full));
+        assert_eq!(a.len(), 2);
     }
 }

@@ -1,6 +1,6 @@
 //! The HTTP side: axum routes, the token check, the pool and the store behind one lock.
 
-use crate::guard::{query_param, same, Conn, Hosts};
+use crate::guard::{cookie_value, query_param, same, Annotators, Conn, Hosts, NotYours};
 use crate::pool::{Incoming, Pool, Refusal};
 use crate::run::{read_run_stats, RunStats};
 use crate::store::{answer_name, export_rows, parse_answer, ExportFormat, LabelRecord, Store};
@@ -11,7 +11,7 @@ use axum::body::Bytes;
 use axum::extract::connect_info::Connected;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{ConnectInfo, DefaultBodyLimit, Path, Query, Request, State};
-use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode, Uri};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -105,6 +105,9 @@ pub(crate) struct Inner {
     pub(crate) store: Store,
     pub(crate) pool: Pool,
     labels: Option<Sender<Label>>,
+    /// Which browser holds which annotator name.
+    annotators: Annotators,
+    /// Answers per annotator (only names a browser holds, or the operator used).
     annotator_counts: HashMap<String, u64>,
     pub(crate) answers: u64,
     pub(crate) timed_out: u64,
@@ -161,6 +164,9 @@ pub(crate) struct Shared {
     hosts: Hosts,
     /// Opens the export; lets a request answer as any annotator.
     operator_key: String,
+    /// The annotator cookie's name: `huge_annotator_PORT` (browsers share cookies across the
+    /// ports of one host; two labellers on one machine must not overwrite each other's).
+    cookie_name: String,
 }
 
 impl Shared {
@@ -267,6 +273,7 @@ impl Server {
                 store,
                 pool,
                 labels: Some(labels_tx),
+                annotators: Annotators::new(options.max_annotators),
                 annotator_counts: HashMap::new(),
                 answers: 0,
                 timed_out: 0,
@@ -281,6 +288,7 @@ impl Server {
             addr,
             hosts,
             operator_key,
+            cookie_name: format!("huge_annotator_{}", addr.port()),
         });
         Ok(Server {
             shared,
@@ -545,6 +553,24 @@ async fn not_found(request: Request) -> ApiError {
     )
 }
 
+/// The refusal of a request that acts as an annotator it may not act as (403).
+fn not_yours(name: &str, why: NotYours, max: usize) -> ApiError {
+    let message = match why {
+        NotYours::Taken => format!(
+            "annotator `{name}` is taken by another browser: choose another name (a name \
+             stays with the browser that first used it, in a cookie)"
+        ),
+        NotYours::Unclaimed => format!(
+            "this browser does not hold annotator `{name}`: GET /api/next?annotator={name} \
+             first (it gives the cookie that goes with the name)"
+        ),
+        NotYours::Full => format!(
+            "this labeller already has its {max} annotators: no new names (ask the operator)"
+        ),
+    };
+    ApiError::new(StatusCode::FORBIDDEN, message)
+}
+
 /// A name or token that identifies an annotator: 1 to 64 letters, digits, `-_.@+`.
 fn check_annotator(name: Option<&str>) -> Result<String, ApiError> {
     let name = name
@@ -580,13 +606,26 @@ struct NextParams {
 
 async fn next(
     State(shared): State<Arc<Shared>>,
+    uri: Uri,
+    headers: HeaderMap,
     params: Result<Query<NextParams>, QueryRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Response, ApiError> {
     let Query(params) = params.map_err(|e| ApiError::bad(e.body_text()))?;
     let annotator = check_annotator(params.annotator.as_deref())?;
+    let operator = is_operator(&shared, uri.query(), &headers);
+    let cookie = cookie_value(&headers, &shared.cookie_name).map(str::to_owned);
     blocking(move || {
         let now = Instant::now();
         let mut inner = shared.lock();
+        // The first visit as a name binds it to this browser; the operator binds nothing.
+        let fresh = if operator {
+            None
+        } else {
+            inner
+                .annotators
+                .claim(&annotator, cookie.as_deref())
+                .map_err(|why| not_yours(&annotator, why, shared.options.max_annotators))?
+        };
         inner.sweep(now, &shared.options.run_id);
         let handout = inner.pool.lease(&annotator, now);
         let count = inner.annotator_count(&annotator);
@@ -621,7 +660,16 @@ async fn next(
                 body["right_state"] = json!(q.query.right);
             }
         }
-        Ok(Json(body))
+        let mut response = Json(body).into_response();
+        if let Some(value) = fresh {
+            let cookie = format!(
+                "{}={value}; Path=/; HttpOnly; SameSite=Strict; Max-Age=604800",
+                shared.cookie_name
+            );
+            let cookie = HeaderValue::from_str(&cookie).map_err(ApiError::internal)?;
+            response.headers_mut().insert(header::SET_COOKIE, cookie);
+        }
+        Ok(response)
     })
     .await
 }
@@ -645,6 +693,7 @@ fn is_json(headers: &HeaderMap) -> bool {
 
 async fn answer(
     State(shared): State<Arc<Shared>>,
+    uri: Uri,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<Value>, ApiError> {
@@ -684,9 +733,18 @@ async fn answer(
         ))
     })?;
     let query_id = body.query_id;
+    let operator = is_operator(&shared, uri.query(), &headers);
+    let cookie = cookie_value(&headers, &shared.cookie_name).map(str::to_owned);
     blocking(move || {
         let now = Instant::now();
         let mut inner = shared.lock();
+        // Only the browser holding the name (or the operator) answers as it.
+        if !operator {
+            inner
+                .annotators
+                .check(&annotator, cookie.as_deref())
+                .map_err(|why| not_yours(&annotator, why, shared.options.max_annotators))?;
+        }
         inner.sweep(now, &shared.options.run_id);
         let accepted = inner
             .pool
@@ -808,6 +866,7 @@ async fn status(State(shared): State<Arc<Shared>>) -> Result<Json<Value>, ApiErr
             "total_labels": total,
             "success": success,
             "overlap": shared.options.overlap,
+            "annotators": inner.annotators.len(),
             "answer_s": shared.options.answer_time.as_secs_f64(),
         })))
     })

@@ -74,6 +74,9 @@ pub struct WebOptions {
     /// a public name behind a proxy. `NAME` allows `NAME` and `NAME:PORT` (the bound port),
     /// `NAME:PORT` exactly that.
     pub allowed_hosts: Vec<String>,
+    /// Most annotator names one labeller binds to browsers (cookies); a new name beyond it is
+    /// refused, so that nobody can grow the labeller's memory without bound.
+    pub max_annotators: usize,
     /// Annotators per question (1: each question to one annotator; more: agreement).
     pub overlap: usize,
     /// Answer time an annotator gets (the countdown): 30 s.
@@ -109,6 +112,7 @@ impl WebOptions {
             token: None,
             allowed_hosts: Vec::new(),
             operator_key: None,
+            max_annotators: 1000,
             overlap: 1,
             answer_time: Duration::from_secs(30),
             lease_margin: Duration::from_secs(5),

@@ -1,6 +1,10 @@
 //! A scripted annotator: it answers a web labeller's questions by the oracle, through the same
 //! HTTP interface a person's browser uses (`GET /api/next`, `POST /api/answer`). It tests the
 //! web path end to end and counts how many labels a run takes when every one comes through it.
+//!
+//! Like a browser it keeps the annotator cookie its first `GET /api/next` is given and sends it
+//! back with every request (the labeller refuses answers under a name without it), sends
+//! its answers as `application/json`, and sends no Origin (it is no page of another site).
 
 use anyhow::{bail, Context, Result};
 use serde_json::{json, Value};
@@ -46,6 +50,18 @@ fn base_url(url: &str) -> Result<String> {
     Ok(format!("http://{host}"))
 }
 
+/// The `name=value` of an annotator cookie the labeller sets in `headers`, if any.
+fn annotator_cookie(headers: &ureq::http::HeaderMap) -> Option<String> {
+    headers
+        .get_all("set-cookie")
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .filter_map(|v| v.split(';').next())
+        .map(str::trim)
+        .find(|pair| pair.starts_with("huge_annotator_"))
+        .map(str::to_owned)
+}
+
 /// How long to wait before asking again when no question waits.
 const IDLE_WAIT: Duration = Duration::from_millis(200);
 /// Give up after the labeller has been unreachable this long.
@@ -67,6 +83,8 @@ pub fn annotate(run_dir: &Path, options: &ScriptedOptions) -> Result<ScriptedCou
     let stop_file = run.stop_file();
     let mut counts = ScriptedCounts::default();
     let mut last_contact = Instant::now();
+    // The annotator cookie (`huge_annotator_PORT=...`), once the labeller gave one.
+    let mut cookie: Option<String> = None;
     let next_url = format!(
         "{base}/api/next?annotator={}",
         crate::http::url_encode(&options.annotator)
@@ -78,6 +96,9 @@ pub fn annotate(run_dir: &Path, options: &ScriptedOptions) -> Result<ScriptedCou
         let mut request = agent.get(&next_url);
         if let Some(t) = &options.token {
             request = request.header("X-Huge-Token", t);
+        }
+        if let Some(c) = &cookie {
+            request = request.header("Cookie", c);
         }
         let mut response = match request.call() {
             Ok(r) => r,
@@ -93,6 +114,9 @@ pub fn annotate(run_dir: &Path, options: &ScriptedOptions) -> Result<ScriptedCou
             }
         };
         last_contact = Instant::now();
+        if let Some(c) = annotator_cookie(response.headers()) {
+            cookie = Some(c);
+        }
         let status = response.status().as_u16();
         let body: Value = response
             .body_mut()
@@ -125,14 +149,22 @@ pub fn annotate(run_dir: &Path, options: &ScriptedOptions) -> Result<ScriptedCou
         } else {
             "dont_know"
         };
-        let mut request = agent.post(&format!("{base}/api/answer"));
-        if let Some(t) = &options.token {
-            request = request.header("X-Huge-Token", t);
-        }
-        let response = request
-            .send_json(
-                json!({"query_id": query_id, "annotator": options.annotator, "answer": answer}),
-            )
+        let body = json!({"query_id": query_id, "annotator": options.annotator, "answer": answer});
+        let post = || {
+            let mut request = agent.post(&format!("{base}/api/answer"));
+            if let Some(t) = &options.token {
+                request = request.header("X-Huge-Token", t);
+            }
+            if let Some(c) = &cookie {
+                request = request.header("Cookie", c);
+            }
+            request.send_json(&body)
+        };
+        // The labeller closes connections idle for a few seconds; one that closed just as the
+        // answer went out is tried once more (a second answer, if the first was stored, is
+        // refused, not stored twice).
+        let response = post()
+            .or_else(|_| post())
             .with_context(|| format!("POST /api/answer to {base}"))?;
         match response.status().as_u16() {
             200 => match answer {

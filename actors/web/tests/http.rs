@@ -5,6 +5,7 @@ use huge_envs::four_rooms::{FourRooms, FourRoomsParams};
 use huge_protocol::{Answer, Query};
 use huge_web::{Labeller, MemoryHandle, MemoryTransport, Store, WebOptions};
 use serde_json::{json, Value};
+use std::collections::HashMap;
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
@@ -126,17 +127,46 @@ fn json_of(body: &[u8]) -> Value {
         .unwrap_or_else(|_| panic!("not JSON: {}", String::from_utf8_lossy(body)))
 }
 
-fn get(addr: SocketAddr, path: &str) -> (u16, Value) {
-    let (s, b) = http(addr, "GET", path, &[], b"");
-    (s, json_of(&b))
+/// The annotators' cookies, as each one's browser keeps them: (labeller, name) -> `k=v`.
+static JAR: std::sync::LazyLock<std::sync::Mutex<HashMap<(SocketAddr, String), String>>> =
+    std::sync::LazyLock::new(Default::default);
+
+fn cookie_of(addr: SocketAddr, annotator: &str) -> Option<String> {
+    JAR.lock()
+        .unwrap()
+        .get(&(addr, annotator.to_owned()))
+        .cloned()
 }
 
+/// A GET as the annotator's browser: it sends the annotator's cookie (`?annotator=NAME`) and
+/// keeps the one it is given.
+fn get(addr: SocketAddr, path: &str) -> (u16, Value) {
+    let annotator = path
+        .split(['?', '&'])
+        .find_map(|p| p.strip_prefix("annotator="))
+        .map(str::to_owned);
+    let cookie = annotator.as_deref().and_then(|a| cookie_of(addr, a));
+    let headers: Vec<(&str, &str)> = cookie.iter().map(|c| ("Cookie", c.as_str())).collect();
+    let r = request(addr, "GET", path, &headers, b"");
+    if let (Some(a), Some(set)) = (annotator, r.header("set-cookie")) {
+        let pair = set.split(';').next().unwrap().to_owned();
+        JAR.lock().unwrap().insert((addr, a), pair);
+    }
+    (r.status, json_of(&r.body))
+}
+
+/// An answer as the annotator's browser sends it (JSON, with the annotator's cookie).
 fn post(addr: SocketAddr, body: &Value) -> (u16, Value) {
+    let cookie = body["annotator"].as_str().and_then(|a| cookie_of(addr, a));
+    let mut headers = vec![("Content-Type", "application/json")];
+    if let Some(c) = &cookie {
+        headers.push(("Cookie", c));
+    }
     let (s, b) = http(
         addr,
         "POST",
         "/api/answer",
-        &[("Content-Type", "application/json")],
+        &headers,
         body.to_string().as_bytes(),
     );
     (s, json_of(&b))
@@ -265,6 +295,7 @@ fn bad_requests_get_a_4xx_with_a_message_and_change_nothing() {
     f.handle.push(query(3));
     let q = next_question(addr, "alice");
     let id = q["query_id"].as_u64().unwrap();
+    get(addr, "/api/next?annotator=bob");
     let cases: Vec<(Value, u16)> = vec![
         (
             json!({"query_id": 999, "annotator": "alice", "answer": "left"}),
@@ -457,6 +488,7 @@ fn an_answer_without_a_json_content_type_is_refused_with_415_and_stores_nothing(
     f.handle.push(query(4));
     next_question(addr, "alice");
     let body = json!({"query_id": 4, "annotator": "alice", "answer": "left"}).to_string();
+    let cookie = cookie_of(addr, "alice").unwrap_or_default();
     for content_type in [
         Some("text/plain"),
         Some("application/x-www-form-urlencoded"),
@@ -464,8 +496,9 @@ fn an_answer_without_a_json_content_type_is_refused_with_415_and_stores_nothing(
         Some("application/jsonp"),
         None,
     ] {
-        let headers: Vec<(&str, &str)> =
+        let mut headers: Vec<(&str, &str)> =
             content_type.iter().map(|t| ("Content-Type", *t)).collect();
+        headers.push(("Cookie", &cookie));
         let (status, reply) = http(addr, "POST", "/api/answer", &headers, body.as_bytes());
         let reply = json_of(&reply);
         assert_eq!(status, 415, "{content_type:?}: {reply}");
@@ -484,7 +517,10 @@ fn an_answer_without_a_json_content_type_is_refused_with_415_and_stores_nothing(
         addr,
         "POST",
         "/api/answer",
-        &[("Content-Type", "Application/JSON; charset=utf-8")],
+        &[
+            ("Content-Type", "Application/JSON; charset=utf-8"),
+            ("Cookie", &cookie),
+        ],
         body.as_bytes(),
     );
     assert_eq!(status, 200, "{}", String::from_utf8_lossy(&reply));
@@ -508,6 +544,7 @@ fn a_request_with_a_foreign_host_is_refused_and_changes_nothing() {
     f.handle.push(query(6));
     next_question(addr, "alice");
     let answer = json!({"query_id": 6, "annotator": "alice", "answer": "left"}).to_string();
+    let cookie = cookie_of(addr, "alice").unwrap_or_default();
     let foreign = [
         "evil.example.com".to_owned(),
         format!("evil.example.com:{port}"),
@@ -537,7 +574,11 @@ fn a_request_with_a_foreign_host_is_refused_and_changes_nothing() {
             addr,
             "POST",
             "/api/answer",
-            &[("Host", host), ("Content-Type", "application/json")],
+            &[
+                ("Host", host),
+                ("Content-Type", "application/json"),
+                ("Cookie", &cookie),
+            ],
             answer.as_bytes(),
         );
         assert_refused(&r, &[421, 403], &format!("POST with Host {host:?}"));
@@ -623,6 +664,7 @@ fn a_request_from_another_sites_page_is_refused_with_403_and_stores_nothing() {
     next_question(addr, "alice");
     let answer = json!({"query_id": 10, "annotator": "alice", "answer": "left"}).to_string();
     let json_type = ("Content-Type", "application/json");
+    let cookie = cookie_of(addr, "alice").unwrap_or_default();
     for origin in [
         "http://evil.example.com".to_owned(),
         "null".to_owned(),
@@ -635,7 +677,7 @@ fn a_request_from_another_sites_page_is_refused_with_403_and_stores_nothing() {
             addr,
             "POST",
             "/api/answer",
-            &[json_type, ("Origin", &origin)],
+            &[json_type, ("Cookie", &cookie), ("Origin", &origin)],
             answer.as_bytes(),
         );
         assert_refused(&r, &[403], &format!("Origin {origin}"));
@@ -653,7 +695,7 @@ fn a_request_from_another_sites_page_is_refused_with_403_and_stores_nothing() {
             addr,
             "POST",
             "/api/answer",
-            &[json_type, ("Sec-Fetch-Site", site)],
+            &[json_type, ("Cookie", &cookie), ("Sec-Fetch-Site", site)],
             answer.as_bytes(),
         );
         assert_refused(&r, &[403], &format!("Sec-Fetch-Site {site}"));
@@ -679,6 +721,7 @@ fn a_request_from_another_sites_page_is_refused_with_403_and_stores_nothing() {
         "/api/answer",
         &[
             json_type,
+            ("Cookie", &cookie),
             ("Origin", &origin),
             ("Sec-Fetch-Site", "same-origin"),
         ],
@@ -733,4 +776,194 @@ fn with_a_token_the_export_needs_the_operator_key_as_well() {
         url.contains("token=s3cret") && url.contains(&format!("key={key}")),
         "{url}"
     );
+}
+
+#[test]
+fn an_annotator_name_belongs_to_the_browser_that_claimed_it_first() {
+    let f = start(|o| o.token = Some("s3cret".into()));
+    let addr = f.labeller.addr();
+    let first = request(
+        addr,
+        "GET",
+        "/api/next?annotator=alice&token=s3cret",
+        &[],
+        b"",
+    );
+    assert_eq!(first.status, 200);
+    let set = first
+        .header("set-cookie")
+        .expect("a cookie on the first visit");
+    let (pair, attributes) = set.split_once(';').unwrap();
+    let (name, value) = pair.split_once('=').unwrap();
+    assert_eq!(name, format!("huge_annotator_{}", addr.port()));
+    assert!(
+        value.len() == 32 && value.bytes().all(|b| b.is_ascii_hexdigit()),
+        "128 random bits: {value}"
+    );
+    for attribute in ["HttpOnly", "SameSite=Strict", "Path=/"] {
+        assert!(attributes.contains(attribute), "{set}");
+    }
+    let alice = pair.to_owned();
+    f.handle.push(query(13));
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let id = loop {
+        let again = request(
+            addr,
+            "GET",
+            "/api/next?annotator=alice&token=s3cret",
+            &[("Cookie", &alice)],
+            b"",
+        );
+        assert_eq!(again.status, 200);
+        assert!(
+            again.header("set-cookie").is_none(),
+            "the same browser keeps its cookie"
+        );
+        if let Some(id) = json_of(&again.body)["query_id"].as_u64() {
+            break id;
+        }
+        assert!(Instant::now() < deadline, "no question was handed out");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // Another browser (no cookie, someone else's, a made-up one), the token notwithstanding.
+    let bob = request(
+        addr,
+        "GET",
+        "/api/next?annotator=bob&token=s3cret",
+        &[],
+        b"",
+    );
+    let bob = bob
+        .header("set-cookie")
+        .unwrap()
+        .split(';')
+        .next()
+        .unwrap()
+        .to_owned();
+    let made_up = format!(
+        "huge_annotator_{}=0123456789abcdef0123456789abcdef",
+        addr.port()
+    );
+    let answer = json!({"query_id": id, "annotator": "alice", "answer": "left"}).to_string();
+    for cookie in [None, Some(bob.as_str()), Some(made_up.as_str())] {
+        let mut headers = vec![("X-Huge-Token", "s3cret")];
+        headers.extend(cookie.map(|c| ("Cookie", c)));
+        let r = request(addr, "GET", "/api/next?annotator=alice", &headers, b"");
+        assert_refused(&r, &[403], &format!("claiming alice with {cookie:?}"));
+        assert!(r.header("set-cookie").is_none());
+        headers.push(("Content-Type", "application/json"));
+        let r = request(addr, "POST", "/api/answer", &headers, answer.as_bytes());
+        assert_refused(&r, &[403], &format!("answering as alice with {cookie:?}"));
+    }
+    assert_eq!(Store::open(&f.db).unwrap().count().unwrap(), 0);
+    assert!(f.handle.published().is_empty());
+    // Alice's browser answers; the operator key may act as anyone.
+    let r = request(
+        addr,
+        "POST",
+        "/api/answer",
+        &[
+            ("X-Huge-Token", "s3cret"),
+            ("Content-Type", "application/json"),
+            ("Cookie", &alice),
+        ],
+        answer.as_bytes(),
+    );
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    f.handle.push(query(14));
+    let key = f.labeller.operator_key().to_owned();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let q = loop {
+        let r = request(
+            addr,
+            "GET",
+            "/api/next?annotator=alice&token=s3cret",
+            &[("X-Huge-Operator-Key", &key)],
+            b"",
+        );
+        assert_eq!(r.status, 200);
+        assert!(
+            r.header("set-cookie").is_none(),
+            "the operator claims nothing"
+        );
+        let q = json_of(&r.body);
+        if !q["query_id"].is_null() {
+            break q;
+        }
+        assert!(Instant::now() < deadline);
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let answer = json!({"query_id": q["query_id"], "annotator": "alice", "answer": "right"});
+    let r = request(
+        addr,
+        "POST",
+        "/api/answer",
+        &[
+            ("X-Huge-Token", "s3cret"),
+            ("Content-Type", "application/json"),
+            ("X-Huge-Operator-Key", &key),
+        ],
+        answer.to_string().as_bytes(),
+    );
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    assert_eq!(Store::open(&f.db).unwrap().count().unwrap(), 2);
+}
+
+#[test]
+fn the_labeller_tracks_a_bounded_number_of_annotators_with_bounded_names() {
+    let f = start(|o| o.max_annotators = 3);
+    let addr = f.labeller.addr();
+    for name in ["a1", "a2", "a3"] {
+        let (status, body) = get(addr, &format!("/api/next?annotator={name}"));
+        assert_eq!(status, 200, "{body}");
+    }
+    let r = request(addr, "GET", "/api/next?annotator=a4", &[], b"");
+    assert_refused(&r, &[403, 429, 503], "a fourth annotator");
+    assert!(r.header("set-cookie").is_none());
+    let (status, _) = get(addr, "/api/next?annotator=a1");
+    assert_eq!(status, 200, "the known ones go on");
+    let long = "x".repeat(65);
+    let r = request(
+        addr,
+        "GET",
+        &format!("/api/next?annotator={long}"),
+        &[],
+        b"",
+    );
+    assert_refused(&r, &[400], "a 65-character name");
+    let (_, status) = get(addr, "/api/status");
+    assert_eq!(status["annotators"], 3, "{status}");
+}
+
+/// A run directory as `huge annotate` reads it: the config and the run id.
+fn run_dir_for_annotate(dir: &std::path::Path) {
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/four_rooms.toml");
+    std::fs::copy(config, dir.join("config.toml")).unwrap();
+    std::fs::create_dir_all(dir.join("control")).unwrap();
+    std::fs::write(dir.join("control/run_id"), "r1-test").unwrap();
+}
+
+#[test]
+fn the_scripted_annotator_answers_with_the_cookie_it_was_given() {
+    let f = start(|_| {});
+    for id in 21..24 {
+        f.handle.push(query(id));
+    }
+    let run = tempfile::tempdir().unwrap();
+    run_dir_for_annotate(run.path());
+    let options = huge_web::scripted::ScriptedOptions {
+        url: f.labeller.url(None),
+        token: None,
+        annotator: "bot".into(),
+        max_labels: Some(3),
+    };
+    let counts = huge_web::scripted::annotate(run.path(), &options).unwrap();
+    assert_eq!((counts.answers(), counts.refused), (3, 0), "{counts:?}");
+    let rows = Store::open(&f.db).unwrap().all().unwrap();
+    assert_eq!(rows.len(), 3);
+    assert!(rows.iter().all(|r| r.annotator.as_deref() == Some("bot")));
+    assert_eq!(wait_published(&f.handle, 3).len(), 3);
+    // A second annotator under the same name is another browser: refused, with the reason.
+    let err = huge_web::scripted::annotate(run.path(), &options).unwrap_err();
+    assert!(err.to_string().contains("taken"), "{err:#}");
 }
