@@ -1,5 +1,6 @@
 //! The HTTP side: axum routes, the token check, the pool and the store behind one lock.
 
+use crate::conn::{self, Limits};
 use crate::guard::{cookie_value, query_param, same, Annotators, Conn, Hosts, NotYours};
 use crate::pool::{Incoming, Pool, Refusal};
 use crate::run::{read_run_stats, RunStats};
@@ -8,7 +9,6 @@ use crate::transport::{spawn_transport_thread, Renderer, TransportCounters, Tran
 use crate::{Stopper, WebOptions, MAX_BODY_BYTES};
 use anyhow::Result;
 use axum::body::Bytes;
-use axum::extract::connect_info::Connected;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{ConnectInfo, DefaultBodyLimit, Path, Query, Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode, Uri};
@@ -23,7 +23,6 @@ use huge_runtime::{RunDir, WebLabellerStatus};
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::collections::HashMap;
-use std::future::IntoFuture;
 use std::net::SocketAddr;
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::mpsc::Sender;
@@ -348,21 +347,17 @@ impl Server {
                     }
                 })
             };
-            let mut stop = shared.stopper.0.subscribe();
-            let mut stop2 = shared.stopper.0.subscribe();
-            let server = tokio::spawn(
-                axum::serve(listener, app.into_make_service_with_connect_info::<Conn>())
-                    .with_graceful_shutdown(async move {
-                        let _ = stop.wait_for(|s| *s).await;
-                    })
-                    .into_future(),
-            );
-            let _ = stop2.wait_for(|s| *s).await;
-            // In-flight requests finish; connections that linger are cut after 3 s.
-            let served = match tokio::time::timeout(Duration::from_secs(3), server).await {
-                Ok(Ok(result)) => result.map_err(anyhow::Error::from),
-                Ok(Err(e)) => Err(anyhow::anyhow!("the HTTP server failed: {e}")),
-                Err(_) => Ok(()),
+            let limits = Limits {
+                max_connections: shared.options.max_connections,
+                header_timeout: shared.options.header_timeout,
+                write_timeout: shared.options.request_timeout,
+            };
+            // Until stopped; then in-flight requests finish, lingering connections are cut
+            // after 3 s.
+            let stop = shared.stopper.0.subscribe();
+            let served = match tokio::spawn(conn::serve(listener, app, limits, stop)).await {
+                Ok(()) => Ok(()),
+                Err(e) => Err(anyhow::anyhow!("the HTTP server failed: {e}")),
             };
             let _ = heartbeat.await;
             ingest.abort();
@@ -394,6 +389,10 @@ fn router(shared: Arc<Shared>) -> Router {
         .route("/export.json", get(export_json))
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(axum::middleware::from_fn_with_state(
+            shared.clone(),
+            read_body,
+        ))
         .layer(axum::middleware::from_fn_with_state(shared.clone(), guard))
         .with_state(shared)
 }
@@ -422,16 +421,6 @@ fn is_operator(shared: &Shared, query: Option<&str>, headers: &HeaderMap) -> boo
             .map(str::trim)
     });
     given.is_some_and(|g| same(g.as_bytes(), shared.operator_key.as_bytes()))
-}
-
-impl Connected<axum::serve::IncomingStream<'_, tokio::net::TcpListener>> for Conn {
-    fn connect_info(stream: axum::serve::IncomingStream<'_, tokio::net::TcpListener>) -> Conn {
-        let remote = *stream.remote_addr();
-        Conn {
-            local: stream.io().local_addr().unwrap_or(remote),
-            remote,
-        }
-    }
 }
 
 /// A Host the labeller does not answer to (421 Misdirected Request).
@@ -529,6 +518,40 @@ async fn guard(State(shared): State<Arc<Shared>>, request: Request, next: Next) 
         Ok(()) => next.run(request).await,
         Err(e) => e.into_response(),
     }
+}
+
+/// Reads the whole request body (at most [`MAX_BODY_BYTES`]) within the request timeout, so
+/// that a client that never finishes its body holds nothing and no handler waits on it.
+async fn read_body(State(shared): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+    use http_body_util::BodyExt;
+    let (parts, body) = request.into_parts();
+    let limit = shared.options.request_timeout;
+    let limited = http_body_util::Limited::new(body, MAX_BODY_BYTES);
+    let bytes = match tokio::time::timeout(limit, limited.collect()).await {
+        Ok(Ok(collected)) => collected.to_bytes(),
+        Ok(Err(e)) if e.is::<http_body_util::LengthLimitError>() => {
+            return ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                format!("request body too large: at most {MAX_BODY_BYTES} bytes"),
+            )
+            .into_response()
+        }
+        Ok(Err(e)) => {
+            return ApiError::bad(format!("could not read the request body: {e}")).into_response()
+        }
+        Err(_) => {
+            return ApiError::new(
+                StatusCode::REQUEST_TIMEOUT,
+                format!(
+                    "the request body did not arrive within {:.1} s",
+                    limit.as_secs_f64()
+                ),
+            )
+            .into_response()
+        }
+    };
+    next.run(Request::from_parts(parts, axum::body::Body::from(bytes)))
+        .await
 }
 
 async fn page() -> Response {

@@ -33,6 +33,7 @@
 //! Bad requests (unknown or expired question, a second answer, malformed JSON, a body over
 //! 16 KiB) get a 4xx with `{"error": "..."}` and change nothing.
 
+mod conn;
 mod guard;
 mod http;
 pub mod pool;
@@ -77,6 +78,14 @@ pub struct WebOptions {
     /// Most annotator names one labeller binds to browsers (cookies); a new name beyond it is
     /// refused, so that nobody can grow the labeller's memory without bound.
     pub max_annotators: usize,
+    /// Connections served at once; more wait (in the kernel's queue) until one closes.
+    pub max_connections: usize,
+    /// A request head (and, on a kept-alive connection, the next one) must arrive within
+    /// this; else the connection is closed (a client that holds it without sending).
+    pub header_timeout: Duration,
+    /// A request body must arrive within this (else 408), and a response that the client
+    /// stops reading for this long cuts the connection.
+    pub request_timeout: Duration,
     /// Annotators per question (1: each question to one annotator; more: agreement).
     pub overlap: usize,
     /// Answer time an annotator gets (the countdown): 30 s.
@@ -113,6 +122,9 @@ impl WebOptions {
             allowed_hosts: Vec::new(),
             operator_key: None,
             max_annotators: 1000,
+            max_connections: 64,
+            header_timeout: Duration::from_secs(5),
+            request_timeout: Duration::from_secs(10),
             overlap: 1,
             answer_time: Duration::from_secs(30),
             lease_margin: Duration::from_secs(5),

@@ -967,3 +967,148 @@ fn the_scripted_annotator_answers_with_the_cookie_it_was_given() {
     let err = huge_web::scripted::annotate(run.path(), &options).unwrap_err();
     assert!(err.to_string().contains("taken"), "{err:#}");
 }
+
+/// Waits until the server closes `stream` (EOF, a reset, or a response it sends before closing);
+/// returns how long that took, or None if it stayed open for `patience`. `feed` is written
+/// every 100 ms meanwhile (a client trickling its request).
+fn wait_closed(stream: &mut TcpStream, feed: &[u8], patience: Duration) -> Option<Duration> {
+    let start = Instant::now();
+    stream
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let mut buf = [0u8; 1024];
+    while start.elapsed() < patience {
+        if !feed.is_empty() && stream.write_all(feed).is_err() {
+            return Some(start.elapsed());
+        }
+        match stream.read(&mut buf) {
+            Ok(_) => return Some(start.elapsed()),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(_) => return Some(start.elapsed()),
+        }
+    }
+    None
+}
+
+#[test]
+fn a_client_that_holds_a_connection_without_sending_is_cut_after_a_few_seconds() {
+    let defaults = WebOptions::new("labels.sqlite".into());
+    assert!(
+        defaults.header_timeout <= Duration::from_secs(10),
+        "a few seconds"
+    );
+    let f = start(|o| o.header_timeout = Duration::from_millis(500));
+    let addr = f.labeller.addr();
+    // Nothing at all.
+    let mut idle = TcpStream::connect(addr).unwrap();
+    let took = wait_closed(&mut idle, b"", Duration::from_secs(5)).expect("cut");
+    assert!(took >= Duration::from_millis(300), "cut too soon: {took:?}");
+    // A request head that never ends, a header line every 100 ms (slowloris).
+    let mut slow = TcpStream::connect(addr).unwrap();
+    slow.write_all(format!("GET /api/status HTTP/1.1\r\nHost: {addr}\r\n").as_bytes())
+        .unwrap();
+    let took = wait_closed(&mut slow, b"X-Slow: 1\r\n", Duration::from_secs(5));
+    assert!(took.is_some(), "a trickling head kept its connection");
+    // A kept-alive connection that goes quiet after a request.
+    let mut kept = TcpStream::connect(addr).unwrap();
+    kept.write_all(format!("GET /api/status HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes())
+        .unwrap();
+    kept.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut buf = [0u8; 4096];
+    let n = kept.read(&mut buf).unwrap();
+    assert!(buf[..n].starts_with(b"HTTP/1.1 200"));
+    std::thread::sleep(Duration::from_millis(50));
+    let took = wait_closed(&mut kept, b"", Duration::from_secs(5));
+    assert!(took.is_some(), "an idle kept-alive connection stayed open");
+}
+
+#[test]
+fn an_answer_whose_body_never_arrives_is_refused_with_408_and_stores_nothing() {
+    let f = start(|o| o.request_timeout = Duration::from_millis(500));
+    let addr = f.labeller.addr();
+    f.handle.push(query(15));
+    next_question(addr, "alice");
+    let cookie = cookie_of(addr, "alice").unwrap();
+    let mut stream = TcpStream::connect(addr).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let head = format!(
+        "POST /api/answer HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\n\
+         Cookie: {cookie}\r\nContent-Length: 200\r\nConnection: close\r\n\r\n{{\"query_id\""
+    );
+    stream.write_all(head.as_bytes()).unwrap();
+    let start = Instant::now();
+    let mut raw = Vec::new();
+    let _ = stream.read_to_end(&mut raw);
+    assert!(!raw.is_empty(), "no reply within 5 s");
+    assert!(start.elapsed() < Duration::from_secs(3));
+    assert_refused(&parse_reply(&raw), &[408], "a body that never arrives");
+    assert_eq!(Store::open(&f.db).unwrap().count().unwrap(), 0);
+}
+
+#[test]
+fn connections_beyond_the_cap_wait_until_one_closes() {
+    let defaults = WebOptions::new("labels.sqlite".into());
+    assert!((16..=256).contains(&defaults.max_connections));
+    let f = start(|o| {
+        o.max_connections = 2;
+        o.header_timeout = Duration::from_secs(30);
+    });
+    let addr = f.labeller.addr();
+    let first = TcpStream::connect(addr).unwrap();
+    let _second = TcpStream::connect(addr).unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let mut third = TcpStream::connect(addr).unwrap();
+    third
+        .write_all(
+            format!("GET /api/status HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n")
+                .as_bytes(),
+        )
+        .unwrap();
+    third
+        .set_read_timeout(Some(Duration::from_millis(700)))
+        .unwrap();
+    let mut buf = [0u8; 16];
+    match third.read(&mut buf) {
+        Err(e)
+            if matches!(
+                e.kind(),
+                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+            ) => {}
+        other => panic!("a third connection was served beside two: {other:?}"),
+    }
+    drop(first);
+    third
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let mut raw = buf[..0].to_vec();
+    third.read_to_end(&mut raw).unwrap();
+    assert_eq!(parse_reply(&raw).status, 200);
+}
+
+#[test]
+fn a_labeller_on_every_address_answers_to_the_address_it_was_reached_at() {
+    let f = start(|o| {
+        o.bind = "0.0.0.0:0".parse().unwrap();
+        o.token = Some("t0ken".into());
+    });
+    let port = f.labeller.addr().port();
+    // 127.0.0.2 is one of this machine's (loopback) addresses, not one named in the options.
+    let reached: SocketAddr = format!("127.0.0.2:{port}").parse().unwrap();
+    let r = request(reached, "GET", "/api/status?token=t0ken", &[], b"");
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let other = format!("127.0.0.3:{port}");
+    let r = request(
+        reached,
+        "GET",
+        "/api/status?token=t0ken",
+        &[("Host", &other)],
+        b"",
+    );
+    assert_refused(&r, &[421, 403], "an address it was not reached at");
+}
