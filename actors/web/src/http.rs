@@ -388,6 +388,7 @@ fn router(shared: Arc<Shared>) -> Router {
         .route("/export.csv", get(export_csv))
         .route("/export.json", get(export_json))
         .fallback(not_found)
+        .method_not_allowed_fallback(wrong_method)
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
         .layer(axum::middleware::from_fn_with_state(
             shared.clone(),
@@ -592,6 +593,18 @@ fn not_yours(name: &str, why: NotYours, max: usize) -> ApiError {
         ),
     };
     ApiError::new(StatusCode::FORBIDDEN, message)
+}
+
+async fn wrong_method(request: Request) -> ApiError {
+    let path = request.uri().path();
+    let allowed = if path == "/api/answer" { "POST" } else { "GET" };
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        format!(
+            "{} {path}: this address takes {allowed} only",
+            request.method()
+        ),
+    )
 }
 
 /// A name or token that identifies an annotator: 1 to 64 letters, digits, `-_.@+`.

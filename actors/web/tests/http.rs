@@ -1112,3 +1112,184 @@ fn a_labeller_on_every_address_answers_to_the_address_it_was_reached_at() {
     );
     assert_refused(&r, &[421, 403], "an address it was not reached at");
 }
+
+/// A request made of arbitrary parts: `{alice}` and `{origin}` in a header value stand for a
+/// real annotator's cookie and the labeller's own origin (to reach past the first checks).
+#[derive(Clone, Debug)]
+struct AnyRequest {
+    method: &'static str,
+    path: String,
+    headers: Vec<(&'static str, String)>,
+    body: Vec<u8>,
+}
+
+fn arbitrary_request() -> impl proptest::strategy::Strategy<Value = AnyRequest> {
+    use proptest::prelude::*;
+    use proptest::sample::select;
+    let method = select(vec![
+        "GET", "POST", "PUT", "DELETE", "HEAD", "OPTIONS", "PATCH",
+    ]);
+    let path = (
+        select(vec![
+            "/",
+            "/index.html",
+            "/api/next",
+            "/api/next?annotator=",
+            "/api/answer",
+            "/api/image/",
+            "/api/image/1/left.png",
+            "/api/status",
+            "/export.csv",
+            "/export.json?key=",
+            "/nope",
+            "//",
+        ]),
+        prop_oneof![
+            2 => Just(String::new()),
+            1 => Just("alice".to_owned()),
+            2 => "[A-Za-z0-9/?=&._~+%-]{0,40}",
+        ],
+    )
+        .prop_map(|(p, tail)| format!("{p}{tail}"));
+    let value = prop_oneof![
+        "[ -~]{0,40}",
+        Just("{alice}".to_owned()),
+        Just("{origin}".to_owned()),
+        Just("application/json".to_owned()),
+        Just("cross-site".to_owned()),
+    ];
+    let name = select(vec![
+        "Host",
+        "Origin",
+        "Content-Type",
+        "Cookie",
+        "X-Huge-Token",
+        "X-Huge-Operator-Key",
+        "Authorization",
+        "Sec-Fetch-Site",
+        "Accept",
+        "X-Anything",
+    ]);
+    // Often what the page sends, then arbitrary extras.
+    let headers = (
+        any::<bool>(),
+        proptest::collection::vec((name, value), 0..5),
+    )
+        .prop_map(|(browser, extra)| {
+            let mut headers = Vec::new();
+            if browser {
+                headers.push(("Content-Type", "application/json".to_owned()));
+                headers.push(("Cookie", "{alice}".to_owned()));
+            }
+            headers.extend(extra);
+            headers
+        });
+    let answer = (
+        prop_oneof![
+            3 => (30u64..40).prop_map(|n| json!(n)),
+            1 => any::<u64>().prop_map(|n| json!(n)),
+            1 => Just(json!("x"))
+        ],
+        prop_oneof![Just("alice".to_owned()), "[ -~]{0,70}"],
+        prop_oneof![
+            Just("left".to_owned()),
+            Just("dont_know".to_owned()),
+            Just("timed_out".to_owned()),
+            "[a-z_]{0,10}"
+        ],
+    )
+        .prop_map(|(id, who, what)| {
+            json!({"query_id": id, "annotator": who, "answer": what})
+                .to_string()
+                .into_bytes()
+        });
+    let body = prop_oneof![
+        1 => Just(Vec::new()),
+        1 => proptest::collection::vec(any::<u8>(), 0..300),
+        3 => answer,
+    ];
+    // Often the page's own two calls, so that answers get stored and questions handed out.
+    let call = prop_oneof![
+        2 => Just(("POST", "/api/answer".to_owned())),
+        1 => Just(("GET", "/api/next?annotator=alice".to_owned())),
+        4 => (method, path),
+    ];
+    (call, headers, body).prop_map(|((method, path), headers, body)| AnyRequest {
+        method,
+        path,
+        headers,
+        body,
+    })
+}
+
+#[test]
+fn arbitrary_requests_never_panic_the_server_nor_get_a_5xx() {
+    use proptest::test_runner::{Config, TestCaseError, TestRunner};
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    for id in 30..40 {
+        f.handle.push(query(id));
+    }
+    next_question(addr, "alice");
+    let alice = cookie_of(addr, "alice").unwrap();
+    let origin = format!("http://{addr}");
+    let mut runner = TestRunner::new(Config {
+        cases: 300,
+        failure_persistence: None,
+        ..Config::default()
+    });
+    runner
+        .run(&arbitrary_request(), |r| {
+            let headers: Vec<(&str, String)> = r
+                .headers
+                .iter()
+                .map(|(k, v)| {
+                    (
+                        *k,
+                        v.replace("{alice}", &alice).replace("{origin}", &origin),
+                    )
+                })
+                .collect();
+            let headers: Vec<(&str, &str)> =
+                headers.iter().map(|(k, v)| (*k, v.as_str())).collect();
+            let reply = request(addr, r.method, &r.path, &headers, &r.body);
+            if reply.status >= 500 {
+                return Err(TestCaseError::fail(format!(
+                    "{} {}: {}",
+                    reply.status,
+                    r.path,
+                    String::from_utf8_lossy(&reply.body)
+                )));
+            }
+            if reply.status >= 400 && r.method != "HEAD" {
+                let body: Value = serde_json::from_slice(&reply.body).map_err(|_| {
+                    TestCaseError::fail(format!(
+                        "{} {} {}: not JSON: {:?}",
+                        r.method,
+                        r.path,
+                        reply.status,
+                        String::from_utf8_lossy(&reply.body)
+                    ))
+                })?;
+                if !body["error"].as_str().is_some_and(|e| !e.is_empty()) {
+                    return Err(TestCaseError::fail(format!("no error message: {body}")));
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+    let (status, _) = get(addr, "/api/status");
+    assert_eq!(status, 200, "the labeller still answers");
+    // Whatever got through was stored before it was published, and published once.
+    let rows = Store::open(&f.db).unwrap().all().unwrap();
+    let stored = rows.iter().filter(|r| r.published).count();
+    let mut published: Vec<u64> = wait_published(&f.handle, stored)
+        .iter()
+        .map(|l| l.query.id)
+        .collect();
+    std::thread::sleep(Duration::from_millis(100));
+    assert_eq!(published.len(), rows.iter().filter(|r| r.published).count());
+    published.sort_unstable();
+    published.dedup();
+    assert_eq!(published.len(), rows.iter().filter(|r| r.published).count());
+}
