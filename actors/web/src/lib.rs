@@ -8,7 +8,8 @@
 //! ```
 //!
 //! - `huge label --web --run runs/NAME` ([`serve`]) joins the run and serves the page on
-//!   127.0.0.1:8080 (`--bind`); any address but loopback needs `--token`.
+//!   127.0.0.1:8080 (`--bind`); any address but loopback needs `--token`. It prints the
+//!   page's URL on stdout and the export's, with the operator key, on stderr.
 //! - Each question goes to one annotator at a time (or `overlap` of them), for 30 s of answer
 //!   time plus a margin ([`pool`]); a lease that runs out is stored as `timed_out` and the
 //!   question returns to the pool.
@@ -19,19 +20,75 @@
 //!   [`IpcTransport`] in a run, [`MemoryTransport`] in tests.
 //!
 //! HTTP interface (JSON unless said otherwise; with a token, every request carries it as
-//! `?token=`, an `X-Huge-Token` header or `Authorization: Bearer`, else 401):
+//! `?token=`, an `X-Huge-Token` header or `Authorization: Bearer`, else 401; every request
+//! meets the [security rules](#security-rules) first):
 //!
-//! | request | answer |
-//! |---|---|
-//! | `GET /` | the page (`/?annotator=alice`) |
-//! | `GET /api/next?annotator=NAME` | `{query_id, lease_s, goal_png, left_png, right_png, description, annotator_count, total_labels, success}`; `query_id` null when nothing waits |
-//! | `POST /api/answer` `{query_id, annotator, answer}` | `{stored: true, published, ...}`; `answer` is `left`, `right`, `dont_know` (or `timed_out`: the page's countdown ran out) |
-//! | `GET /api/image/{query_id}/{left,right,goal}.png` | the 64x64 render, scaled up (nearest neighbour) |
-//! | `GET /api/status` | pool, counters, the run's labels and success |
-//! | `GET /export.csv`, `GET /export.json` | every stored row ([`export`]) |
+//! | request | must carry | answer |
+//! |---|---|---|
+//! | `GET /` | | the page (`/?annotator=alice`) |
+//! | `GET /api/next?annotator=NAME` | the name's cookie once it has one | `{query_id, lease_s, goal_png, left_png, right_png, description, annotator_count, total_labels, success}`; `query_id` null when nothing waits; the first visit as a free name sets its cookie |
+//! | `POST /api/answer` `{query_id, annotator, answer}` | `Content-Type: application/json`, the name's cookie | `{stored: true, published, query_id, answer, annotator, annotator_count, total_labels, success}` (nothing about the oracle); `answer` is `left`, `right`, `dont_know` (or `timed_out`: the page's countdown ran out) |
+//! | `GET /api/image/{query_id}/{left,right,goal}.png` | | the 64x64 render, scaled up (nearest neighbour) |
+//! | `GET /api/status` | | pool, counters, annotators, the run's labels and success |
+//! | `GET /export.csv`, `GET /export.json` | the operator key | every stored row ([`export`]) |
 //!
-//! Bad requests (unknown or expired question, a second answer, malformed JSON, a body over
-//! 16 KiB) get a 4xx with `{"error": "..."}` and change nothing.
+//! The operator key (`?key=` or `X-Huge-Operator-Key`) also stands in for any annotator's
+//! cookie (a researcher's script may answer as anyone).
+//!
+//! # Security rules
+//!
+//! The labeller runs on a researcher's machine, usually on 127.0.0.1, while they browse the
+//! web; people's answers train the robot and are the data of a study. So other sites' pages,
+//! other local users and other annotators must not be able to answer, to read the answers, or
+//! to answer under someone else's name. Every rule below is checked before anything is stored
+//! or published, and every refusal is a 4xx with `{"error": "..."}` that says what was wrong
+//! (the connection-level cuts, a head that never ends or a malformed one, are hyper's).
+//!
+//! - **Host allow-list** (421): a request must name, in `Host` (and in an absolute URI), the
+//!   bound `ip:port`, `localhost:PORT`, `127.0.0.1:PORT`, `[::1]:PORT`, the very address the
+//!   client connected to (a labeller on 0.0.0.0 reached by one of the machine's addresses),
+//!   or a name in [`WebOptions::allowed_hosts`] (`--allow-host`, e.g. a public name behind a
+//!   proxy). A DNS-rebinding page reaches 127.0.0.1 under its own name, and its browser then
+//!   treats the labeller as its own origin: only the Host shows it.
+//! - **Origin** (403): a request with an `Origin` that is not `http://` or `https://` and an
+//!   allowed host is refused, whatever its method; so is any request but the page itself
+//!   (`/`, `/index.html`, which a link may open) that the browser marks `Sec-Fetch-Site:
+//!   cross-site` or `same-site` (another port of localhost is same-site). Browsers send
+//!   `Origin` with every POST, so a request without one is not a page's: a script (curl,
+//!   `huge annotate`). It is allowed only with the annotator's cookie or the operator key,
+//!   which `POST /api/answer` needs anyway (below). The access token is not enough: it is in
+//!   the URL every annotator is given, so it tells nothing about who sends.
+//! - **JSON only** (415): `POST /api/answer` needs `Content-Type: application/json` (with any
+//!   parameters). A cross-site form can only send form or text bodies, and a cross-site fetch
+//!   of JSON needs a CORS preflight, which this server never grants.
+//! - **The export needs the operator key** (403), with or without a token: 128 random bits
+//!   drawn when the labeller starts, printed by `huge label --web` on its terminal
+//!   ([`Labeller::export_url`]), kept in memory only. Without it, on loopback without a token
+//!   any process of any local user could read every answer; with a token, every annotator
+//!   could (and see the oracle's verdicts and the others' answers, which biases a study). It
+//!   is not stored in the run directory: whoever can read that directory can read
+//!   `labels.sqlite` itself, and a file would be one more secret left behind after the run; a
+//!   restarted labeller prints a new one.
+//! - **An annotator name belongs to one browser** (403): the first `GET /api/next` as a free
+//!   name answers with a cookie `huge_annotator_PORT` (128 random bits; `HttpOnly`,
+//!   `SameSite=Strict`, `Path=/`; named per port because browsers share cookies across the
+//!   ports of a host); later visits and answers under that name need it, and a browser that
+//!   changes its name gets a new cookie for the new one (a cookie planted by another site
+//!   never binds a name). Only the operator key acts as anyone. The bindings live in memory:
+//!   a restarted labeller binds each name again to the first browser that uses it.
+//! - **Bounded resources**: at most [`WebOptions::max_connections`] (64) connections at once
+//!   (more wait unaccepted); a request head, and a kept-alive connection's next one, within
+//!   [`WebOptions::header_timeout`] (5 s), else the connection is cut (a client that holds it
+//!   without sending); a body within [`WebOptions::request_timeout`] (10 s, else 408) and at
+//!   most [`MAX_BODY_BYTES`] (16 KiB, else 413); a response the client stops reading for that
+//!   long cuts the connection; at most [`WebOptions::max_annotators`] (1000) names, of 1 to 64
+//!   characters, so that the per-annotator state stays bounded.
+//! - **No oracle in replies**: the answer's reply says nothing about whether the simulated
+//!   oracle agrees (telling people would bias a human study); `oracle_agrees` stays in the
+//!   database for the researcher.
+//!
+//! Bad requests (unknown or expired question, a second answer, malformed JSON) get a 4xx
+//! with `{"error": "..."}` and change nothing.
 
 mod conn;
 mod guard;
