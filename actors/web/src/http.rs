@@ -515,10 +515,29 @@ fn check_request(shared: &Shared, request: &Request) -> Result<(), ApiError> {
 }
 
 async fn guard(State(shared): State<Arc<Shared>>, request: Request, next: Next) -> Response {
-    match check_request(&shared, &request) {
+    let mut response = match check_request(&shared, &request) {
         Ok(()) => next.run(request).await,
         Err(e) => e.into_response(),
-    }
+    };
+    // No other site may frame the page (and have people click through it), browsers take
+    // every answer as the type it says, links send no Referer (the URL may hold the token),
+    // and nothing is cached (answers, exports, leases are all of the moment).
+    let headers = response.headers_mut();
+    headers.insert("x-frame-options", HeaderValue::from_static("DENY"));
+    headers.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static("frame-ancestors 'none'"),
+    );
+    headers.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    headers.insert(
+        header::REFERRER_POLICY,
+        HeaderValue::from_static("no-referrer"),
+    );
+    headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    response
 }
 
 /// Reads the whole request body (at most [`MAX_BODY_BYTES`]) within the request timeout, so

@@ -83,6 +83,11 @@
 //!   most [`MAX_BODY_BYTES`] (16 KiB, else 413); a response the client stops reading for that
 //!   long cuts the connection; at most [`WebOptions::max_annotators`] (1000) names, of 1 to 64
 //!   characters, so that the per-annotator state stays bounded.
+//! - **No framing, sniffing, Referer or caching**: every response says `X-Frame-Options:
+//!   DENY` and `Content-Security-Policy: frame-ancestors 'none'` (another site cannot frame
+//!   the page and have people click through it), `X-Content-Type-Options: nosniff`,
+//!   `Referrer-Policy: no-referrer` (the URL may hold the token) and `Cache-Control:
+//!   no-store`.
 //! - **No oracle in replies**: the answer's reply says nothing about whether the simulated
 //!   oracle agrees (telling people would bias a human study); `oracle_agrees` stays in the
 //!   database for the researcher.

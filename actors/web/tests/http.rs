@@ -1271,7 +1271,7 @@ fn arbitrary_requests_never_panic_the_server_nor_get_a_5xx() {
                         String::from_utf8_lossy(&reply.body)
                     ))
                 })?;
-                if !body["error"].as_str().is_some_and(|e| !e.is_empty()) {
+                if body["error"].as_str().is_none_or(|e| e.is_empty()) {
                     return Err(TestCaseError::fail(format!("no error message: {body}")));
                 }
             }
@@ -1292,4 +1292,35 @@ fn arbitrary_requests_never_panic_the_server_nor_get_a_5xx() {
     published.sort_unstable();
     published.dedup();
     assert_eq!(published.len(), rows.iter().filter(|r| r.published).count());
+}
+
+#[test]
+fn no_other_site_may_frame_the_page_and_nothing_is_sniffed_or_cached() {
+    let f = start(|_| {});
+    let addr = f.labeller.addr();
+    let key = f.labeller.operator_key().to_owned();
+    for path in [
+        "/".to_owned(),
+        "/api/status".to_owned(),
+        "/nope".to_owned(),
+        format!("/export.csv?key={key}"),
+    ] {
+        let r = request(addr, "GET", &path, &[], b"");
+        assert_eq!(r.header("x-frame-options"), Some("DENY"), "{path}");
+        assert!(
+            r.header("content-security-policy")
+                .is_some_and(|c| c.contains("frame-ancestors 'none'")),
+            "{path}"
+        );
+        assert_eq!(
+            r.header("x-content-type-options"),
+            Some("nosniff"),
+            "{path}"
+        );
+        assert_eq!(r.header("referrer-policy"), Some("no-referrer"), "{path}");
+        assert_eq!(r.header("cache-control"), Some("no-store"), "{path}");
+    }
+    // Refusals too.
+    let r = request(addr, "GET", "/", &[("Host", "evil.example.com")], b"");
+    assert_eq!(r.header("x-frame-options"), Some("DENY"));
 }
