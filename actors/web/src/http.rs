@@ -1,5 +1,7 @@
 //! The HTTP side: axum routes, the token check, the pool and the store behind one lock.
 
+use crate::conn::{self, Limits};
+use crate::guard::{cookie_value, query_param, same, Annotators, Conn, Hosts, NotYours};
 use crate::pool::{Incoming, Pool, Refusal};
 use crate::run::{read_run_stats, RunStats};
 use crate::store::{answer_name, export_rows, parse_answer, ExportFormat, LabelRecord, Store};
@@ -8,8 +10,8 @@ use crate::{Stopper, WebOptions, MAX_BODY_BYTES};
 use anyhow::Result;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{DefaultBodyLimit, Path, Query, Request, State};
-use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::extract::{ConnectInfo, DefaultBodyLimit, Path, Query, Request, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode, Uri};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -21,7 +23,6 @@ use huge_runtime::{RunDir, WebLabellerStatus};
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::collections::HashMap;
-use std::future::IntoFuture;
 use std::net::SocketAddr;
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::mpsc::Sender;
@@ -103,6 +104,9 @@ pub(crate) struct Inner {
     pub(crate) store: Store,
     pub(crate) pool: Pool,
     labels: Option<Sender<Label>>,
+    /// Which browser holds which annotator name.
+    annotators: Annotators,
+    /// Answers per annotator (only names a browser holds, or the operator used).
     annotator_counts: HashMap<String, u64>,
     pub(crate) answers: u64,
     pub(crate) timed_out: u64,
@@ -155,6 +159,13 @@ pub(crate) struct Shared {
     /// The heartbeat's writer (made at the first beat).
     status: Mutex<Option<StatusWriter>>,
     addr: SocketAddr,
+    /// The Host values requests may name.
+    hosts: Hosts,
+    /// Opens the export; lets a request answer as any annotator.
+    operator_key: String,
+    /// The annotator cookie's name: `huge_annotator_PORT` (browsers share cookies across the
+    /// ports of one host; two labellers on one machine must not overwrite each other's).
+    cookie_name: String,
 }
 
 impl Shared {
@@ -232,6 +243,11 @@ impl Server {
         stopper: Stopper,
         addr: SocketAddr,
     ) -> Result<Server> {
+        let hosts = Hosts::new(addr, &options.allowed_hosts)?;
+        let operator_key = options
+            .operator_key
+            .clone()
+            .ok_or_else(|| anyhow::anyhow!("no operator key"))?;
         let (labels_tx, labels_rx) = std::sync::mpsc::channel();
         let published = store.published_count()?;
         let pool = Pool::new(
@@ -256,6 +272,7 @@ impl Server {
                 store,
                 pool,
                 labels: Some(labels_tx),
+                annotators: Annotators::new(options.max_annotators),
                 annotator_counts: HashMap::new(),
                 answers: 0,
                 timed_out: 0,
@@ -268,6 +285,9 @@ impl Server {
             stopper,
             status: Mutex::new(None),
             addr,
+            hosts,
+            operator_key,
+            cookie_name: format!("huge_annotator_{}", addr.port()),
         });
         Ok(Server {
             shared,
@@ -327,21 +347,17 @@ impl Server {
                     }
                 })
             };
-            let mut stop = shared.stopper.0.subscribe();
-            let mut stop2 = shared.stopper.0.subscribe();
-            let server = tokio::spawn(
-                axum::serve(listener, app)
-                    .with_graceful_shutdown(async move {
-                        let _ = stop.wait_for(|s| *s).await;
-                    })
-                    .into_future(),
-            );
-            let _ = stop2.wait_for(|s| *s).await;
-            // In-flight requests finish; connections that linger are cut after 3 s.
-            let served = match tokio::time::timeout(Duration::from_secs(3), server).await {
-                Ok(Ok(result)) => result.map_err(anyhow::Error::from),
-                Ok(Err(e)) => Err(anyhow::anyhow!("the HTTP server failed: {e}")),
-                Err(_) => Ok(()),
+            let limits = Limits {
+                max_connections: shared.options.max_connections,
+                header_timeout: shared.options.header_timeout,
+                write_timeout: shared.options.request_timeout,
+            };
+            // Until stopped; then in-flight requests finish, lingering connections are cut
+            // after 3 s.
+            let stop = shared.stopper.0.subscribe();
+            let served = match tokio::spawn(conn::serve(listener, app, limits, stop)).await {
+                Ok(()) => Ok(()),
+                Err(e) => Err(anyhow::anyhow!("the HTTP server failed: {e}")),
             };
             let _ = heartbeat.await;
             ingest.abort();
@@ -372,19 +388,20 @@ fn router(shared: Arc<Shared>) -> Router {
         .route("/export.csv", get(export_csv))
         .route("/export.json", get(export_json))
         .fallback(not_found)
+        .method_not_allowed_fallback(wrong_method)
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
-        .layer(axum::middleware::from_fn_with_state(shared.clone(), auth))
+        .layer(axum::middleware::from_fn_with_state(
+            shared.clone(),
+            read_body,
+        ))
+        .layer(axum::middleware::from_fn_with_state(shared.clone(), guard))
         .with_state(shared)
 }
 
 /// The request's token: `?token=`, `X-Huge-Token`, or `Authorization: Bearer`.
 fn presented_token<'a>(query: Option<&'a str>, headers: &'a HeaderMap) -> Option<&'a str> {
-    if let Some(q) = query {
-        for pair in q.split('&') {
-            if let Some(v) = pair.strip_prefix("token=") {
-                return Some(v);
-            }
-        }
+    if let Some(v) = query_param(query, "token") {
+        return Some(v);
     }
     if let Some(v) = headers.get("x-huge-token").and_then(|v| v.to_str().ok()) {
         return Some(v.trim());
@@ -396,23 +413,165 @@ fn presented_token<'a>(query: Option<&'a str>, headers: &'a HeaderMap) -> Option
         .map(str::trim)
 }
 
-fn same(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+/// True if the request carries the operator key (`?key=` or `X-Huge-Operator-Key`).
+fn is_operator(shared: &Shared, query: Option<&str>, headers: &HeaderMap) -> bool {
+    let given = query_param(query, "key").or_else(|| {
+        headers
+            .get("x-huge-operator-key")
+            .and_then(|v| v.to_str().ok())
+            .map(str::trim)
+    });
+    given.is_some_and(|g| same(g.as_bytes(), shared.operator_key.as_bytes()))
 }
 
-async fn auth(State(shared): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+/// A Host the labeller does not answer to (421 Misdirected Request).
+fn misdirected(message: impl Into<String>) -> ApiError {
+    ApiError::new(StatusCode::MISDIRECTED_REQUEST, message)
+}
+
+/// The rules every request meets before its route sees it (see the crate doc): the Host
+/// allow-list, the Origin (and `Sec-Fetch-Site`) rule, then the access token.
+fn check_request(shared: &Shared, request: &Request) -> Result<(), ApiError> {
+    let conn = request
+        .extensions()
+        .get::<ConnectInfo<Conn>>()
+        .map(|c| &c.0);
+    let mut hosts = request.headers().get_all(header::HOST).iter();
+    let host = match (hosts.next(), hosts.next()) {
+        (Some(h), None) => h
+            .to_str()
+            .map_err(|_| misdirected("the Host header is not text"))?,
+        (None, _) => {
+            return Err(misdirected(
+                "no Host header: send the address you reached the labeller at",
+            ))
+        }
+        (Some(_), Some(_)) => return Err(ApiError::bad("more than one Host header")),
+    };
+    let shown: String = host.chars().take(100).collect();
+    let foreign = || {
+        misdirected(format!(
+            "Host `{shown}` is not this labeller's address: open the URL `huge label --web` \
+             printed (a name of this machine, or one behind a proxy, needs --allow-host NAME)"
+        ))
+    };
+    if !shared.hosts.allows(host, conn) {
+        return Err(foreign());
+    }
+    if let Some(authority) = request.uri().authority() {
+        if !shared.hosts.allows(authority.as_str(), conn) {
+            return Err(foreign());
+        }
+    }
+    if let Some(origin) = request.headers().get(header::ORIGIN) {
+        let ok = origin
+            .to_str()
+            .is_ok_and(|o| shared.hosts.allows_origin(o, conn));
+        if !ok {
+            let shown: String = String::from_utf8_lossy(origin.as_bytes())
+                .chars()
+                .take(100)
+                .collect();
+            return Err(ApiError::new(
+                StatusCode::FORBIDDEN,
+                format!(
+                    "Origin `{shown}` is not this labeller's page: requests from other sites' \
+                     pages are refused"
+                ),
+            ));
+        }
+    }
+    // Browsers say where a request comes from; only the page itself may be opened from
+    // elsewhere (a link), everything else must come from the page.
+    let navigation = matches!(request.uri().path(), "/" | "/index.html");
+    if !navigation {
+        let site = request
+            .headers()
+            .get("sec-fetch-site")
+            .and_then(|v| v.to_str().ok())
+            .map(|v| v.trim().to_ascii_lowercase());
+        if let Some(site @ ("cross-site" | "same-site")) = site.as_deref() {
+            return Err(ApiError::new(
+                StatusCode::FORBIDDEN,
+                format!(
+                    "a {site} request (Sec-Fetch-Site): only the labeller's own page may call \
+                     {}",
+                    request.uri().path()
+                ),
+            ));
+        }
+    }
     if let Some(expected) = &shared.options.token {
         let given = presented_token(request.uri().query(), request.headers());
         if !given.is_some_and(|g| same(g.as_bytes(), expected.as_bytes())) {
-            return ApiError::new(
+            return Err(ApiError::new(
                 StatusCode::UNAUTHORIZED,
                 "missing or wrong access token: open the URL the labeller printed \
                  (it ends in ?token=...), or send an X-Huge-Token header",
-            )
-            .into_response();
+            ));
         }
     }
-    next.run(request).await
+    Ok(())
+}
+
+async fn guard(State(shared): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+    let mut response = match check_request(&shared, &request) {
+        Ok(()) => next.run(request).await,
+        Err(e) => e.into_response(),
+    };
+    // No other site may frame the page (and have people click through it), browsers take
+    // every answer as the type it says, links send no Referer (the URL may hold the token),
+    // and nothing is cached (answers, exports, leases are all of the moment).
+    let headers = response.headers_mut();
+    headers.insert("x-frame-options", HeaderValue::from_static("DENY"));
+    headers.insert(
+        header::CONTENT_SECURITY_POLICY,
+        HeaderValue::from_static("frame-ancestors 'none'"),
+    );
+    headers.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        HeaderValue::from_static("nosniff"),
+    );
+    headers.insert(
+        header::REFERRER_POLICY,
+        HeaderValue::from_static("no-referrer"),
+    );
+    headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    response
+}
+
+/// Reads the whole request body (at most [`MAX_BODY_BYTES`]) within the request timeout, so
+/// that a client that never finishes its body holds nothing and no handler waits on it.
+async fn read_body(State(shared): State<Arc<Shared>>, request: Request, next: Next) -> Response {
+    use http_body_util::BodyExt;
+    let (parts, body) = request.into_parts();
+    let limit = shared.options.request_timeout;
+    let limited = http_body_util::Limited::new(body, MAX_BODY_BYTES);
+    let bytes = match tokio::time::timeout(limit, limited.collect()).await {
+        Ok(Ok(collected)) => collected.to_bytes(),
+        Ok(Err(e)) if e.is::<http_body_util::LengthLimitError>() => {
+            return ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                format!("request body too large: at most {MAX_BODY_BYTES} bytes"),
+            )
+            .into_response()
+        }
+        Ok(Err(e)) => {
+            return ApiError::bad(format!("could not read the request body: {e}")).into_response()
+        }
+        Err(_) => {
+            return ApiError::new(
+                StatusCode::REQUEST_TIMEOUT,
+                format!(
+                    "the request body did not arrive within {:.1} s",
+                    limit.as_secs_f64()
+                ),
+            )
+            .into_response()
+        }
+    };
+    next.run(Request::from_parts(parts, axum::body::Body::from(bytes)))
+        .await
 }
 
 async fn page() -> Response {
@@ -433,6 +592,36 @@ async fn not_found(request: Request) -> ApiError {
             "no such page: {} {}",
             request.method(),
             request.uri().path()
+        ),
+    )
+}
+
+/// The refusal of a request that acts as an annotator it may not act as (403).
+fn not_yours(name: &str, why: NotYours, max: usize) -> ApiError {
+    let message = match why {
+        NotYours::Taken => format!(
+            "annotator `{name}` is taken by another browser: choose another name (a name \
+             stays with the browser that first used it, in a cookie)"
+        ),
+        NotYours::Unclaimed => format!(
+            "this browser does not hold annotator `{name}`: GET /api/next?annotator={name} \
+             first (it gives the cookie that goes with the name)"
+        ),
+        NotYours::Full => format!(
+            "this labeller already has its {max} annotators: no new names (ask the operator)"
+        ),
+    };
+    ApiError::new(StatusCode::FORBIDDEN, message)
+}
+
+async fn wrong_method(request: Request) -> ApiError {
+    let path = request.uri().path();
+    let allowed = if path == "/api/answer" { "POST" } else { "GET" };
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        format!(
+            "{} {path}: this address takes {allowed} only",
+            request.method()
         ),
     )
 }
@@ -472,13 +661,26 @@ struct NextParams {
 
 async fn next(
     State(shared): State<Arc<Shared>>,
+    uri: Uri,
+    headers: HeaderMap,
     params: Result<Query<NextParams>, QueryRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Response, ApiError> {
     let Query(params) = params.map_err(|e| ApiError::bad(e.body_text()))?;
     let annotator = check_annotator(params.annotator.as_deref())?;
+    let operator = is_operator(&shared, uri.query(), &headers);
+    let cookie = cookie_value(&headers, &shared.cookie_name).map(str::to_owned);
     blocking(move || {
         let now = Instant::now();
         let mut inner = shared.lock();
+        // The first visit as a name binds it to this browser; the operator binds nothing.
+        let fresh = if operator {
+            None
+        } else {
+            inner
+                .annotators
+                .claim(&annotator, cookie.as_deref())
+                .map_err(|why| not_yours(&annotator, why, shared.options.max_annotators))?
+        };
         inner.sweep(now, &shared.options.run_id);
         let handout = inner.pool.lease(&annotator, now);
         let count = inner.annotator_count(&annotator);
@@ -513,7 +715,16 @@ async fn next(
                 body["right_state"] = json!(q.query.right);
             }
         }
-        Ok(Json(body))
+        let mut response = Json(body).into_response();
+        if let Some(value) = fresh {
+            let cookie = format!(
+                "{}={value}; Path=/; HttpOnly; SameSite=Strict; Max-Age=604800",
+                shared.cookie_name
+            );
+            let cookie = HeaderValue::from_str(&cookie).map_err(ApiError::internal)?;
+            response.headers_mut().insert(header::SET_COOKIE, cookie);
+        }
+        Ok(response)
     })
     .await
 }
@@ -526,10 +737,29 @@ struct AnswerBody {
     answer: String,
 }
 
+/// True if the request says its body is JSON (`application/json`, any parameters).
+fn is_json(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .is_some_and(|t| t.trim().eq_ignore_ascii_case("application/json"))
+}
+
 async fn answer(
     State(shared): State<Arc<Shared>>,
+    uri: Uri,
+    headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<Value>, ApiError> {
+    // A JSON content type cannot come from a cross-site form, nor from a cross-site fetch
+    // without a CORS preflight (which this server never grants).
+    if !is_json(&headers) {
+        return Err(ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "the body must be JSON sent with `Content-Type: application/json`",
+        ));
+    }
     let body = body.map_err(|e| {
         let status = e.status();
         if status == StatusCode::PAYLOAD_TOO_LARGE {
@@ -558,9 +788,18 @@ async fn answer(
         ))
     })?;
     let query_id = body.query_id;
+    let operator = is_operator(&shared, uri.query(), &headers);
+    let cookie = cookie_value(&headers, &shared.cookie_name).map(str::to_owned);
     blocking(move || {
         let now = Instant::now();
         let mut inner = shared.lock();
+        // Only the browser holding the name (or the operator) answers as it.
+        if !operator {
+            inner
+                .annotators
+                .check(&annotator, cookie.as_deref())
+                .map_err(|why| not_yours(&annotator, why, shared.options.max_annotators))?;
+        }
         inner.sweep(now, &shared.options.run_id);
         let accepted = inner
             .pool
@@ -622,7 +861,6 @@ async fn answer(
             "annotator_count": count,
             "total_labels": total,
             "success": success,
-            "oracle_agrees": record.oracle_agrees(),
         })))
     })
     .await
@@ -683,6 +921,7 @@ async fn status(State(shared): State<Arc<Shared>>) -> Result<Json<Value>, ApiErr
             "total_labels": total,
             "success": success,
             "overlap": shared.options.overlap,
+            "annotators": inner.annotators.len(),
             "answer_s": shared.options.answer_time.as_secs_f64(),
         })))
     })
@@ -712,12 +951,35 @@ async fn export_in(shared: Arc<Shared>, format: ExportFormat) -> Result<Response
         .into_response())
 }
 
-async fn export_csv(State(shared): State<Arc<Shared>>) -> Result<Response, ApiError> {
-    export_in(shared, ExportFormat::Csv).await
+async fn export_in_for(
+    shared: Arc<Shared>,
+    request: Request,
+    format: ExportFormat,
+) -> Result<Response, ApiError> {
+    // The export holds every annotator's answers and the oracle's verdicts: for the operator
+    // only, not for the annotators (who hold the token) nor other local users.
+    if !is_operator(&shared, request.uri().query(), request.headers()) {
+        return Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "the export needs the operator key `huge label --web` printed at start \
+             (?key=... or an X-Huge-Operator-Key header)",
+        ));
+    }
+    export_in(shared, format).await
 }
 
-async fn export_json(State(shared): State<Arc<Shared>>) -> Result<Response, ApiError> {
-    export_in(shared, ExportFormat::Json).await
+async fn export_csv(
+    State(shared): State<Arc<Shared>>,
+    request: Request,
+) -> Result<Response, ApiError> {
+    export_in_for(shared, request, ExportFormat::Csv).await
+}
+
+async fn export_json(
+    State(shared): State<Arc<Shared>>,
+    request: Request,
+) -> Result<Response, ApiError> {
+    export_in_for(shared, request, ExportFormat::Json).await
 }
 
 /// Percent-encodes a query parameter's value.

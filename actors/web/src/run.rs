@@ -19,6 +19,8 @@ pub struct ServeOptions {
     pub overlap: usize,
     /// The countdown of each question (`--answer-s`, the paper's 30 s).
     pub answer_time: Duration,
+    /// Host names browsers may use besides the labeller's own addresses (`--allow-host`).
+    pub allowed_hosts: Vec<String>,
 }
 
 impl Default for ServeOptions {
@@ -28,6 +30,7 @@ impl Default for ServeOptions {
             token: None,
             overlap: 1,
             answer_time: Duration::from_secs(30),
+            allowed_hosts: Vec::new(),
         }
     }
 }
@@ -95,6 +98,7 @@ pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
     web.token = options.token;
     web.overlap = options.overlap;
     web.answer_time = options.answer_time;
+    web.allowed_hosts = options.allowed_hosts;
     web.query_expiry = Some(Duration::from_secs_f64(config.pipeline.query_timeout_s));
     web.run_dir = Some(PathBuf::from(run_dir));
     web.heartbeat = Duration::from_secs_f64(config.pipeline.heartbeat_s.max(0.05));
@@ -108,6 +112,14 @@ pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
     eprintln!("labels are stored in {}", run.labels_db().display());
     println!("{}", labeller.url(None));
     eprintln!("open it with ?annotator=NAME added (or type a name on the page); Ctrl-C stops");
+    // The operator key is this process's (random, never written to disk): it opens every
+    // answer and lets its holder answer as anyone, so it goes to the operator's terminal only.
+    eprintln!(
+        "the labels so far, for you only (the key is new for each start of the labeller): {} \
+         or {}",
+        labeller.export_url(crate::ExportFormat::Csv),
+        labeller.export_url(crate::ExportFormat::Json)
+    );
     labeller.join()?;
     eprintln!("web labeller detached");
     Ok(())
