@@ -190,6 +190,7 @@ fn report(selector: &SelectorActor, rounds: u64, answered_before: u64, s: &mut S
     s.rounds = rounds;
     s.timed_out = selector.counts.timed_out;
     s.unknown_labels = selector.counts.unknown_query;
+    s.late_labels = selector.counts.late;
     s.pending_queries = selector.pending_queries() as u64;
     s.comparisons = selector.comparisons() as u64;
 }

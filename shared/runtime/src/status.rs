@@ -98,6 +98,9 @@ pub struct SelectorStatus {
     pub timed_out: u64,
     /// Answers that came for a query this trainer no longer waits for (a slow labeller).
     pub unknown_labels: u64,
+    /// Stored answers to an earlier incarnation's queries that came after this one started:
+    /// trained on.
+    pub late_labels: u64,
     /// Preferences this incarnation read from the label database at its start.
     pub recovered_labels: u64,
     /// Preferences replayed from another run (`labels.replay_from`).
