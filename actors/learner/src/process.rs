@@ -5,7 +5,7 @@
 use crate::Learner;
 use anyhow::Result;
 use huge_config::{RunConfig, Schedule};
-use huge_ipc::{RunNode, Waiter, WakeSource};
+use huge_ipc::{RunNode, TrajectorySubscriber, Waiter, WakeSource};
 use huge_protocol::{EpisodeKind, Model, Trajectory};
 use huge_runtime::{role_seed, ActorRuntime, LearnerStatus, SeedRole};
 use std::time::{Duration, Instant};
@@ -87,18 +87,14 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<LearnerStatus>) -> Result<(
             Duration::ZERO
         };
         waiter.wait(&[&trajectories as &dyn WakeSource], timeout)?;
-        while let Some(view) = trajectories.receive()? {
-            let t = view.to_owned();
-            drop(view);
-            receive(
-                &mut learner,
-                &mut debt,
-                &schedule,
-                updates,
-                t,
-                &mut rt.status,
-            );
-        }
+        receive_all(
+            &trajectories,
+            &mut learner,
+            &mut debt,
+            &schedule,
+            updates,
+            &mut rt.status,
+        )?;
         let chunk = debt.take(chunk_max);
         if chunk > 0 && learner.buffer().len() > 0 {
             learner.train(chunk as usize);
@@ -122,21 +118,34 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<LearnerStatus>) -> Result<(
         rt.beat()?;
     }
     // Producers stopped first: whatever is still queued is the last of the run.
-    while let Some(view) = trajectories.receive()? {
-        let t = view.to_owned();
-        drop(view);
-        receive(
-            &mut learner,
-            &mut debt,
-            &schedule,
-            updates,
-            t,
-            &mut rt.status,
-        );
-    }
+    receive_all(
+        &trajectories,
+        &mut learner,
+        &mut debt,
+        &schedule,
+        updates,
+        &mut rt.status,
+    )?;
     learner.save_checkpoint(&checkpoint)?;
     learner.save_replay(&replay)?;
     rt.beat_now()
+}
+
+/// Takes every trajectory waiting in shared memory (one copy out of it each).
+fn receive_all(
+    trajectories: &TrajectorySubscriber,
+    learner: &mut Learner,
+    debt: &mut UpdateDebt,
+    schedule: &Schedule,
+    updates: u64,
+    status: &mut LearnerStatus,
+) -> Result<()> {
+    while let Some(view) = trajectories.receive()? {
+        let t = view.to_owned();
+        drop(view);
+        receive(learner, debt, schedule, updates, t, status);
+    }
+    Ok(())
 }
 
 fn receive(

@@ -3,15 +3,12 @@
 //! `huge-report`'s single-run curve).
 
 use std::path::Path;
-use std::sync::OnceLock;
 
 use anyhow::{anyhow, Context, Result};
-use huge_report::MetricsRow;
+use huge_report::{fonts_available, MetricsRow, FONT};
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 const SIZE: (u32, u32) = (900, 800);
-const FONT: &str = "sans-serif";
 /// One colour per method, in the order of the experiment file (then around again).
 const PALETTE: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
@@ -25,29 +22,6 @@ const PALETTE: [RGBColor; 8] = [
 ];
 /// At most this many points per curve: the union of every seed's evaluation timesteps, thinned.
 const MAX_POINTS: usize = 400;
-
-/// Where common systems keep a plain sans-serif font (as in `huge-report`).
-const FONT_PATHS: &[&str] = &[
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-    "/System/Library/Fonts/Helvetica.ttc",
-];
-
-/// Registers a system font with plotters once per process; `true` if text can be drawn.
-/// (`register_font` wants `'static` bytes: a deliberate one-off leak.)
-fn fonts_available() -> bool {
-    static REGISTERED: OnceLock<bool> = OnceLock::new();
-    *REGISTERED.get_or_init(|| {
-        FONT_PATHS.iter().any(|path| {
-            let Ok(bytes) = std::fs::read(path) else {
-                return false;
-            };
-            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            plotters::style::register_font(FONT, FontStyle::Normal, bytes).is_ok()
-        })
-    })
-}
 
 /// One point of a curve aggregated across seeds.
 #[derive(Debug, Clone, Copy, PartialEq)]

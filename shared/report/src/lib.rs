@@ -15,6 +15,6 @@ mod summary;
 mod table;
 
 pub use metrics::{read_metrics, MetricsRow, MetricsWriter, METRICS_FILE, METRICS_HEADER};
-pub use plot::plot_learning_curve;
+pub use plot::{fonts_available, plot_learning_curve, FONT};
 pub use summary::{first_success, Summary, ToSuccess, SUMMARY_FILE};
 pub use table::{mean_std, results_table};

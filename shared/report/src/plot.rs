@@ -11,7 +11,8 @@ use plotters::style::FontStyle;
 use crate::MetricsRow;
 
 const SIZE: (u32, u32) = (800, 500);
-const FONT: &str = "sans-serif";
+/// The font family every plot of the project draws its text in (see [`fonts_available`]).
+pub const FONT: &str = "sans-serif";
 const SUCCESS_COLOR: RGBColor = RGBColor(31, 119, 180);
 const DISTANCE_COLOR: RGBColor = RGBColor(214, 39, 40);
 
@@ -28,7 +29,7 @@ const FONT_PATHS: &[&str] = &[
 /// plotters' `ab_glyph` backend draws no text until a font is registered, and we read the font
 /// at run time rather than linking fontconfig (`ttf` feature) or embedding one in the binary.
 /// `register_font` wants `'static` bytes, hence the deliberate, one-off leak.
-fn fonts_available() -> bool {
+pub fn fonts_available() -> bool {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     *REGISTERED.get_or_init(|| {
         FONT_PATHS.iter().any(|path| {
