@@ -290,7 +290,7 @@ fn solve_run(root: &Path, lockstep: bool, sets: &[String], timeout: Duration) ->
                 .ok()
                 .and_then(|b| serde_json::from_slice(&b).ok())
                 .unwrap_or_default();
-            let to = &summary["to_success"];
+            let to = &summary["solved"];
             return if to.is_object() {
                 format!(
                     "solved: {:.0} s to success by the run's clock ({} env steps, {} episodes, \

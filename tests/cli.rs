@@ -105,18 +105,19 @@ fn a_run_without_a_summary_is_reported_from_its_metrics_and_config() {
     .unwrap();
     std::fs::write(
         run.join("metrics.csv"),
-        "timesteps,episodes,labels,eval_success,eval_distance,wall_s\n\
-         0,0,0,0,1.5,0.1\n\
-         900,20,60,1,0.02,9.4\n\
-         1800,40,120,0.8,0.05,19.0\n",
+        "timesteps,episodes,labels,eval_success,eval_distance,robust_success,robust_distance,wall_s\n\
+         0,0,0,0,1.5,0,1.5,0.1\n\
+         900,20,60,1,0.02,0.9,0.04,9.4\n\
+         1800,40,120,0.8,0.05,0.95,0.03,19.0\n",
     )
     .unwrap();
     let (code, stdout, stderr) = huge_with_stdout(&["report", run.to_str().unwrap()], dir.path());
     assert_eq!(code, 0, "{stderr}");
     assert!(stderr.contains("no summary.json"), "{stderr}");
-    // Seed 7, solved at the second row (900 steps, 20 episodes, 60 labels), ended at 1800.
+    // Seed 7, solved at the third row (robust 0.9, then 0.95: 1800 steps, 40 episodes, 120
+    // labels), ended there.
     assert!(
-        stdout.contains("| stopped-run | huge | 7 | 900 | 20 | 60 | 9 s | 0.80 | 0.050 | 1800 |"),
+        stdout.contains("| stopped-run | huge | 7 | 1800 | 40 | 120 | 19 s | 0.80 | 0.050 | 1800 |"),
         "{stdout}"
     );
 }

@@ -22,7 +22,7 @@ fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behi
     );
     assert!(ok, "{out}");
     let s = summary(&dir);
-    assert!(s["to_success"].is_object(), "not solved: {s}");
+    assert!(s["solved"].is_object(), "not solved: {s}");
     let sup: SupervisorStatus = SupervisorStatus::read(&RunDir::at(&dir)).unwrap();
     assert!(sup.actors.iter().all(|a| a.state == "done"), "{sup:?}");
     // The worker saved the weights that solved (the learner's own checkpoint has moved on);

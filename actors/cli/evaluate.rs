@@ -7,7 +7,7 @@
 //! task when it may sample, as its training episodes do.
 
 use anyhow::{bail, Context, Result};
-use huge_rollout::RolloutWorker;
+use huge_rollout::{EvalStart, RolloutWorker};
 use huge_runtime::RunDir;
 use std::fmt;
 use std::path::Path;
@@ -99,7 +99,7 @@ pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluat
         success_threshold: config.run.success_threshold,
     };
     for episode in 0..episodes {
-        let t = worker.eval_episode_acting(greedy_prob);
+        let t = worker.eval_episode(EvalStart::Task, greedy_prob);
         let env = worker.env();
         if let (0, Some((dir, scale))) = (episode, frames) {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

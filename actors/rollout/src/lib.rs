@@ -33,6 +33,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 
+/// Mixed into the worker's seed for its evaluation stream.
+const EVAL_STREAM: u64 = 0x6576_616c_7561_7465;
+
 /// Weight of the past in the moving average of `go_end_distance` (about 20 episodes).
 const GO_END_DECAY: f32 = 0.95;
 
@@ -45,6 +48,8 @@ pub struct RolloutSettings {
     pub schedule: Schedule,
     /// Evaluation episodes end once close to the goal (`eval.stop_at_goal`).
     pub stop_at_goal: bool,
+    /// Probability that an evaluation step acts greedily (`eval.greedy_prob`).
+    pub eval_greedy_prob: f64,
 }
 
 impl RolloutSettings {
@@ -54,6 +59,7 @@ impl RolloutSettings {
             rollout: config.rollout.clone(),
             schedule: Schedule::of(config),
             stop_at_goal: config.eval.stop_at_goal,
+            eval_greedy_prob: config.eval.greedy_prob,
         }
     }
 }
@@ -65,9 +71,28 @@ pub struct EpisodeScore {
     pub distance: f64,
 }
 
+/// One evaluation of the run: the paper's (its start, `eval.episodes` episodes) and the
+/// robust one (`eval.robust_episodes` episodes from drawn starts).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Evaluation {
+    pub paper: EpisodeScore,
+    pub robust: EpisodeScore,
+}
+
+/// Where an evaluation episode starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EvalStart {
+    /// The env's own start, as the paper evaluates.
+    Task,
+    /// A start drawn with `eval.robust_start_noise`.
+    Drawn,
+}
+
 pub struct RolloutWorker {
     pub id: u32,
     env: Box<dyn Env>,
+    /// The same env with the robust evaluation's start noise.
+    robust_env: Box<dyn Env>,
     spec: EnvSpec,
     settings: RolloutSettings,
     policy: Policy,
@@ -92,6 +117,9 @@ pub struct RolloutWorker {
     /// Training episodes run so far (drives the frontier and the goal schedule).
     pub episodes: u64,
     rng: ChaCha8Rng,
+    /// Every draw of an evaluation (starts, sampled actions) comes from here, so evaluating
+    /// never changes what training does.
+    eval_rng: ChaCha8Rng,
     obs: Vec<f32>,
     candidates: Vec<f32>,
     scores: Vec<f32>,
@@ -100,6 +128,10 @@ pub struct RolloutWorker {
 impl RolloutWorker {
     pub fn new(id: u32, config: &RunConfig, seed: u64) -> Self {
         let env = config.env.build();
+        let robust_env = config
+            .env
+            .with_start_noise(config.eval.robust_start_noise)
+            .build();
         let spec = env.spec().clone();
         let action_kind = ActionKind::of(&spec.action_space);
         let l = &config.learner;
@@ -130,6 +162,7 @@ impl RolloutWorker {
             id,
             obs: vec![0.0; spec.obs_dim],
             env,
+            robust_env,
             spec,
             settings,
             policy,
@@ -145,6 +178,7 @@ impl RolloutWorker {
             go_end_distance: f32::NAN,
             episodes: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            eval_rng: ChaCha8Rng::seed_from_u64(seed ^ EVAL_STREAM),
             candidates: Vec::new(),
             scores: Vec::new(),
         }
@@ -274,17 +308,26 @@ impl RolloutWorker {
         trajectory
     }
 
-    /// A greedy episode of `horizon` steps toward the task's goal, without exploration.
-    pub fn eval_episode(&mut self) -> Trajectory {
-        self.eval_episode_acting(1.0)
+    /// The run's evaluation: `paper_episodes` from the task's start and `robust_episodes`
+    /// from drawn starts, toward the task's goal, acting as `eval.greedy_prob` says.
+    pub fn evaluate(&mut self, paper_episodes: usize, robust_episodes: usize) -> Evaluation {
+        let greedy_prob = self.settings.eval_greedy_prob;
+        Evaluation {
+            paper: self.score_episodes(EvalStart::Task, paper_episodes, greedy_prob),
+            robust: self.score_episodes(EvalStart::Drawn, robust_episodes, greedy_prob),
+        }
     }
 
-    /// The run's evaluation: `episodes` greedy episodes toward the task's goal, and their
-    /// mean success and mean oracle distance.
-    pub fn evaluate(&mut self, episodes: usize) -> EpisodeScore {
+    /// Mean success and mean oracle distance of `episodes` evaluation episodes.
+    pub fn score_episodes(
+        &mut self,
+        start: EvalStart,
+        episodes: usize,
+        greedy_prob: f64,
+    ) -> EpisodeScore {
         let (mut success, mut distance) = (0.0f64, 0.0f64);
         for _ in 0..episodes {
-            let t = self.eval_episode();
+            let t = self.eval_episode(start, greedy_prob);
             let score = self.score(&t);
             success += score.success;
             distance += score.distance;
@@ -307,10 +350,38 @@ impl RolloutWorker {
 
     /// An episode of up to `horizon` steps toward the task's goal, without exploration, in
     /// which each step acts greedily with probability `greedy_prob` and else samples the
-    /// policy (`huge eval --greedy-prob`: does the policy solve the task when it may sample, as
-    /// in its training episodes?). With `eval.stop_at_goal` it ends at the first state close
-    /// to the goal, as the original's evaluation does.
-    pub fn eval_episode_acting(&mut self, greedy_prob: f64) -> Trajectory {
+    /// policy. With `eval.stop_at_goal` it ends at the first state close to the goal, as the
+    /// original's evaluation does.
+    pub fn eval_episode(&mut self, start: EvalStart, greedy_prob: f64) -> Trajectory {
+        self.run_eval_episode(start, |w, goal| {
+            // Greedy without drawing a number, so that greedy evaluations draw nothing.
+            let greedy = greedy_prob >= 1.0 || w.rng.gen_bool(greedy_prob.max(0.0));
+            w.policy.act(&w.obs, goal, greedy, &mut w.rng, &mut w.action);
+        })
+    }
+
+    /// [`eval_episode`](Self::eval_episode) with the actions of `script(obs, goal, action)`
+    /// instead of the policy's (a demonstrator, or a test's hand-written walk).
+    pub fn eval_episode_scripted(
+        &mut self,
+        start: EvalStart,
+        mut script: impl FnMut(&[f32], &[f32], &mut [f32]),
+    ) -> Trajectory {
+        self.run_eval_episode(start, |w, goal| script(&w.obs, goal, &mut w.action))
+    }
+
+    /// The evaluation episode's loop; `act(worker, goal)` writes `worker.action`.
+    fn run_eval_episode(
+        &mut self,
+        start: EvalStart,
+        mut act: impl FnMut(&mut Self, &[f32]),
+    ) -> Trajectory {
+        // The evaluation's env and random stream take the training ones' places for the
+        // episode (pointer swaps), so that stepping and recording have one code path.
+        if start == EvalStart::Drawn {
+            std::mem::swap(&mut self.env, &mut self.robust_env);
+        }
+        std::mem::swap(&mut self.rng, &mut self.eval_rng);
         let horizon = self.settings.rollout.horizon;
         let goal = self.env.final_goal().to_vec();
         let mut trajectory = self.start_trajectory(EpisodeKind::Eval, horizon);
@@ -319,11 +390,12 @@ impl RolloutWorker {
             if self.settings.stop_at_goal && self.env.close_to_goal(&self.obs, &goal) {
                 break;
             }
-            // Greedy without drawing a number, so that the runs' evaluations stay as they were.
-            let greedy = greedy_prob >= 1.0 || self.rng.gen_bool(greedy_prob.max(0.0));
-            self.policy
-                .act(&self.obs, &goal, greedy, &mut self.rng, &mut self.action);
+            act(self, &goal);
             self.step(&mut trajectory);
+        }
+        std::mem::swap(&mut self.rng, &mut self.eval_rng);
+        if start == EvalStart::Drawn {
+            std::mem::swap(&mut self.env, &mut self.robust_env);
         }
         trajectory
     }

@@ -3,7 +3,7 @@
 //! ahead of the learner's schedule; worker 0 also evaluates at the schedule's points and
 //! publishes each evaluation as a record.
 
-use crate::{EpisodeScore, RolloutWorker};
+use crate::{Evaluation, RolloutWorker};
 use anyhow::Result;
 use huge_config::{RunConfig, Schedule};
 use huge_ipc::{RunNode, Waiter, WakeSource};
@@ -46,21 +46,21 @@ impl EvalClock {
     }
 }
 
-/// The run's evaluation (`eval.episodes` greedy episodes); weights that reach
-/// `run.success_threshold` are saved as the run's solved policy, before the learner moves on
-/// from them (its own checkpoint is its latest weights, and on a deterministic start a greedy
-/// policy's success can come and go within a few hundred updates). Lockstep and the rollout
-/// process both evaluate through it.
+/// The run's evaluation, the paper's and the robust one; weights whose robust success
+/// reaches `run.success_threshold` are saved as the run's solved policy, before the learner
+/// moves on from them (its own checkpoint is its latest weights, and a policy's success can
+/// come and go within a few hundred updates). Lockstep and the rollout process both evaluate
+/// through it.
 pub fn evaluate_keeping_solved(
     worker: &mut RolloutWorker,
     config: &RunConfig,
     run_dir: &RunDir,
-) -> Result<EpisodeScore> {
-    let score = worker.evaluate(config.eval.episodes);
-    if score.success >= config.run.success_threshold as f64 {
+) -> Result<Evaluation> {
+    let evaluation = worker.evaluate(config.eval.episodes, config.eval.robust_episodes);
+    if evaluation.robust.success >= config.run.success_threshold as f64 {
         worker.save_policy_checkpoint(&run_dir.solved_policy())?;
     }
-    Ok(score)
+    Ok(evaluation)
 }
 
 fn finite(v: f32) -> Option<f64> {
@@ -121,22 +121,27 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         load_latest(&mut worker)?;
         if let Some(evals) = &evals {
             if clock.due(&schedule, worker.episodes) {
-                let score = evaluate_keeping_solved(&mut worker, config, &run_dir)?;
+                let Evaluation { paper, robust } =
+                    evaluate_keeping_solved(&mut worker, config, &run_dir)?;
                 rt.status.evals += 1;
-                rt.status.eval_success = Some(score.success);
-                rt.status.eval_distance = Some(score.distance);
+                rt.status.eval_success = Some(paper.success);
+                rt.status.eval_distance = Some(paper.distance);
+                rt.status.robust_success = Some(robust.success);
                 // The counters first: the supervisor reads them when the record arrives.
                 rt.beat_now()?;
                 evals.publish(&EvalRecord {
                     evaluation: rt.status.evals,
                     episodes: worker.episodes * workers,
-                    success: score.success,
-                    distance: score.distance,
+                    success: paper.success,
+                    distance: paper.distance,
+                    robust_success: robust.success,
+                    robust_distance: robust.distance,
                 })?;
                 tracing::info!(
                     episodes = worker.episodes,
-                    success = score.success,
-                    distance = score.distance,
+                    success = paper.success,
+                    distance = paper.distance,
+                    robust_success = robust.success,
                     frontier_goal_distance = worker.frontier_goal_distance(),
                     best_explored_distance = worker.best_explored_distance(),
                     go_end_distance = worker.go_end_distance(),

@@ -1,7 +1,7 @@
 //! How an evaluation episode ends: at the goal (the original's evaluation), or at the horizon.
 
 use huge_config::RunConfig;
-use huge_rollout::RolloutWorker;
+use huge_rollout::{EvalStart, RolloutWorker};
 use std::path::Path;
 
 fn worker(overrides: &[&str]) -> (RunConfig, RolloutWorker) {
@@ -22,7 +22,7 @@ fn worker(overrides: &[&str]) -> (RunConfig, RolloutWorker) {
 fn an_evaluation_episode_ends_at_the_first_state_close_to_the_goal_and_reads_success_there() {
     // The goal 0.03 from the start: the start itself is close to it.
     let (_, mut w) = worker(&["env.goal=[0.43, -0.4]"]);
-    let t = w.eval_episode();
+    let t = w.eval_episode(EvalStart::Task, 1.0);
     assert_eq!(t.len(), 0, "ended before its first step");
     let score = w.score(&t);
     assert_eq!(score.success, 1.0);
@@ -32,6 +32,48 @@ fn an_evaluation_episode_ends_at_the_first_state_close_to_the_goal_and_reads_suc
 #[test]
 fn without_the_stop_an_evaluation_episode_runs_its_whole_horizon() {
     let (config, mut w) = worker(&["env.goal=[0.43, -0.4]", "eval.stop_at_goal=false"]);
-    let t = w.eval_episode();
+    let t = w.eval_episode(EvalStart::Task, 1.0);
     assert_eq!(t.len(), config.rollout.horizon);
+}
+
+/// Grid action 3 moves by (-1, 0): west.
+fn walk_west(_obs: &[f32], _goal: &[f32], action: &mut [f32]) {
+    action[0] = 3.0;
+}
+
+#[test]
+fn a_scripted_walk_through_the_goal_succeeds_where_it_stops_and_fails_at_the_horizon() {
+    // Start (0.4, -0.4), goal 0.13 west of it: after two steps of 0.05 the agent is 0.03 from
+    // it (close, and a success); the walk goes on to the wall.
+    let goal = ["env.goal=[0.27, -0.4]"];
+    let (_, mut w) = worker(&goal);
+    let t = w.eval_episode_scripted(EvalStart::Task, walk_west);
+    assert_eq!(t.len(), 2, "ended on the first state close to the goal");
+    let at_goal = w.score(&t);
+    assert_eq!(at_goal.success, 1.0, "{at_goal:?}");
+
+    let (config, mut w) = worker(&[goal[0], "eval.stop_at_goal=false"]);
+    let t = w.eval_episode_scripted(EvalStart::Task, walk_west);
+    assert_eq!(t.len(), config.rollout.horizon);
+    let past_it = w.score(&t);
+    assert_eq!(past_it.success, 0.0, "read at the wall, past the goal: {past_it:?}");
+}
+
+#[test]
+fn drawn_starts_spread_as_the_robust_noise_says_and_task_starts_do_not_move() {
+    let (_, mut w) = worker(&["eval.robust_start_noise=0.1"]);
+    let start = |t: &huge_protocol::Trajectory| [t.state(0)[0], t.state(0)[1]];
+    let task: Vec<[f32; 2]> = (0..5)
+        .map(|_| start(&w.eval_episode_scripted(EvalStart::Task, walk_west)))
+        .collect();
+    assert!(task.iter().all(|s| *s == [0.4, -0.4]), "{task:?}");
+    let drawn: Vec<[f32; 2]> = (0..20)
+        .map(|_| start(&w.eval_episode_scripted(EvalStart::Drawn, walk_west)))
+        .collect();
+    assert!(
+        drawn.iter().all(|s| (s[0] - 0.4).abs() <= 0.1 && (s[1] + 0.4).abs() <= 0.1),
+        "{drawn:?}"
+    );
+    let distinct = drawn.windows(2).filter(|p| p[0] != p[1]).count();
+    assert!(distinct >= 15, "starts barely vary: {drawn:?}");
 }

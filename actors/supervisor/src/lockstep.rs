@@ -7,7 +7,8 @@
 //!     learner.train(schedule.updates_after(e)), rollout loads the policy
 //!     if schedule.label_round_after(e): selector asks queries, labeller answers, selector
 //!                                       trains, rollout loads the selector
-//!     if schedule.evaluates_at(e + 1): greedy episodes toward the task's goal -> metrics.csv
+//!     if schedule.evaluates_at(e + 1): the paper's and the robust evaluation -> metrics.csv
+//!     (with run.stop_on_success, the run ends once solved: robust success twice in a row)
 //! ```
 //! The roles exchange the same messages they exchange between processes, and both drivers
 //! follow the same [`Schedule`], so a config means one algorithm. For a given seed the run
@@ -18,7 +19,7 @@ use huge_config::{RunConfig, Schedule, TimestepAccounting};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
 use huge_learn::policy::ActionKind;
 use huge_learner::Learner;
-use huge_report::{plot_learning_curve, MetricsRow, MetricsWriter, Summary};
+use huge_report::{plot_learning_curve, solved_now, MetricsRow, MetricsWriter, Summary};
 use huge_rollout::process::evaluate_keeping_solved;
 use huge_rollout::RolloutWorker;
 use huge_runtime::{role_seed, RunDir, SeedRole};
@@ -110,15 +111,16 @@ pub fn run_lockstep(
                         timesteps: u64,
                         episodes: u64,
                         labels: u64|
-     -> Result<MetricsRow> {
-        let score = evaluate_keeping_solved(rollout, &config, run_dir)?;
-        let (success, distance) = (score.success as f32, score.distance as f32);
+     -> Result<bool> {
+        let evaluation = evaluate_keeping_solved(rollout, &config, run_dir)?;
         let row = MetricsRow {
             timesteps,
             episodes,
             labels,
-            eval_success: success,
-            eval_distance: distance,
+            eval_success: evaluation.paper.success as f32,
+            eval_distance: evaluation.paper.distance as f32,
+            robust_success: evaluation.robust.success as f32,
+            robust_distance: evaluation.robust.distance as f32,
             wall_s: started.elapsed().as_secs_f64(),
         };
         metrics.append(&row)?;
@@ -130,9 +132,10 @@ pub fn run_lockstep(
             labels,
             success = row.eval_success,
             distance = row.eval_distance,
+            robust_success = row.robust_success,
             "eval"
         );
-        Ok(row)
+        Ok(solved_now(&rows, config.run.success_threshold))
     };
     evaluate(&mut rollout, progress, 0, 0, 0)?;
 
@@ -178,14 +181,14 @@ pub fn run_lockstep(
         progress.on_episode(timesteps, episodes);
         if schedule.evaluates_at(episodes) {
             last_eval_episode = episodes;
-            let row = evaluate(
+            let solved = evaluate(
                 &mut rollout,
                 progress,
                 timesteps,
                 episodes,
                 selector.counts.answered(),
             )?;
-            if config.run.stop_on_success && row.eval_success >= config.run.success_threshold {
+            if config.run.stop_on_success && solved {
                 break;
             }
         }

@@ -9,7 +9,7 @@ use crate::processes::{ActorSpec, ActorState, SupervisedChild};
 use anyhow::{bail, Context, Result};
 use huge_config::{LabelSource, RunConfig, TimestepAccounting};
 use huge_ipc::{RunNode, Waiter, WakeSource};
-use huge_report::{plot_learning_curve, MetricsRow, MetricsWriter, Summary};
+use huge_report::{plot_learning_curve, solved_now, MetricsRow, MetricsWriter, Summary};
 use huge_runtime::status::{now_unix, read_actor_statuses};
 use huge_runtime::{ActorStatus, RunDir, SupervisedActor, SupervisorStatus};
 use std::collections::BTreeMap;
@@ -138,12 +138,14 @@ pub fn run_pipeline(
                 labels: totals.labels,
                 eval_success: e.success as f32,
                 eval_distance: e.distance as f32,
+                robust_success: e.robust_success as f32,
+                robust_distance: e.robust_distance as f32,
                 wall_s: started.elapsed().as_secs_f64(),
             };
             metrics.append(&row)?;
             rows.push(row);
             tracing::info!(?row, "eval");
-            if config.run.stop_on_success && row.eval_success >= config.run.success_threshold {
+            if config.run.stop_on_success && solved_now(&rows, config.run.success_threshold) {
                 break 'supervise;
             }
         }

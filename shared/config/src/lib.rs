@@ -82,6 +82,32 @@ impl EnvConfig {
         }
     }
 
+    /// The same env with its start noise set to `noise` (the robust evaluation's starts).
+    pub fn with_start_noise(&self, noise: f32) -> EnvConfig {
+        let mut c = self.clone();
+        match &mut c {
+            EnvConfig::FourRooms(p) => p.start_noise = noise,
+            EnvConfig::Maze(p) => p.start_noise = noise,
+            EnvConfig::Pusher(p) => p.start_noise = noise,
+            EnvConfig::Kitchen(p) => p.start_noise = noise,
+            EnvConfig::BlockStacking(p) => p.start_noise = noise,
+            EnvConfig::Bandu(p) => p.start_noise = noise,
+        }
+        c
+    }
+
+    /// Checks the env's parameters; the error is `field: message`.
+    pub fn validate_params(&self) -> Result<(), String> {
+        match self {
+            EnvConfig::FourRooms(p) => p.validate(),
+            EnvConfig::Maze(p) => p.validate(),
+            EnvConfig::Pusher(p) => p.validate(),
+            EnvConfig::Kitchen(p) => p.validate(),
+            EnvConfig::BlockStacking(p) => p.validate(),
+            EnvConfig::Bandu(p) => p.validate(),
+        }
+    }
+
     pub fn build(&self) -> Box<dyn huge_envs::Env> {
         match self {
             EnvConfig::FourRooms(p) => Box::new(
@@ -325,10 +351,30 @@ pub struct EvalConfig {
     /// false runs every evaluation episode for the whole horizon.
     #[serde(default = "stop_at_goal_default")]
     pub stop_at_goal: bool,
+    /// Probability that an evaluation step acts greedily (else it samples the policy). The
+    /// original samples continuous policies in evaluation too: 0 for stacking and Bandu.
+    #[serde(default = "greedy_default")]
+    pub greedy_prob: f64,
+    /// The robust evaluation beside the paper's: this many episodes, each from a start drawn
+    /// with the env's `start_noise` set to `robust_start_noise` (half-width of a uniform box
+    /// of start offsets, in the env's units), acting as the paper's evaluation does. "Solved"
+    /// is its success at or above `run.success_threshold` at two consecutive evaluations.
+    #[serde(default = "robust_episodes_default")]
+    pub robust_episodes: usize,
+    #[serde(default)]
+    pub robust_start_noise: f32,
 }
 
 fn stop_at_goal_default() -> bool {
     true
+}
+
+fn greedy_default() -> f64 {
+    1.0
+}
+
+fn robust_episodes_default() -> usize {
+    20
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -139,15 +139,7 @@ pub(crate) fn finite_floats(table: &toml::Table) -> Checked {
 impl RunConfig {
     /// Range checks the types cannot express. Returns the offending key and what was expected.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        let checked = match &self.env {
-            EnvConfig::FourRooms(p) => p.validate(),
-            EnvConfig::Maze(p) => p.validate(),
-            EnvConfig::Pusher(p) => p.validate(),
-            EnvConfig::Kitchen(p) => p.validate(),
-            EnvConfig::BlockStacking(p) => p.validate(),
-            EnvConfig::Bandu(p) => p.validate(),
-        };
-        checked.map_err(|e| match e.split_once(": ") {
+        self.env.validate_params().map_err(|e| match e.split_once(": ") {
             Some((field, message)) => (format!("env.{field}"), message.to_owned()),
             None => ("env".to_owned(), e),
         })?;
@@ -361,6 +353,30 @@ impl RunConfig {
             1,
             Some((MAX_EVAL_EPISODES, "episodes per evaluation")),
         )?;
+        probability("eval.greedy_prob", self.eval.greedy_prob)?;
+        count(
+            "eval.robust_episodes",
+            self.eval.robust_episodes,
+            1,
+            Some((MAX_EVAL_EPISODES, "episodes per evaluation")),
+        )?;
+        real32(
+            "eval.robust_start_noise",
+            self.eval.robust_start_noise,
+            Low::AtLeast(0.0),
+            None,
+        )?;
+        // The drawn starts must be valid starts of the env (clear of walls and of each other).
+        let robust = self.env.with_start_noise(self.eval.robust_start_noise);
+        if let Err(e) = robust.validate_params() {
+            return refuse(
+                "eval.robust_start_noise",
+                format!(
+                    "the env refuses starts this spread ({}): {e}",
+                    self.eval.robust_start_noise
+                ),
+            );
+        }
         count(
             "runtime.torch_threads",
             self.runtime.torch_threads,

@@ -279,6 +279,8 @@ mod tests {
             labels: 0,
             eval_success: s,
             eval_distance: d,
+            robust_success: s,
+            robust_distance: d,
             wall_s: 1.0,
         };
         let a = [row(0, 0.0, 1.0), row(100, 0.5, 0.5), row(200, 1.0, 0.0)];

@@ -14,7 +14,10 @@ pub const RESULTS_CSV: &str = "results.csv";
 pub const RESULTS_MD: &str = "results.md";
 
 /// The columns of `results.csv`, in order.
-pub const RESULTS_HEADER: &str = "benchmark,method,seed,solved,timesteps_to_success,labels_to_success,wall_s_to_success,final_distance,best_distance,final_success,env_steps,episodes,labels,wall_s";
+/// `solved` and `*_to_solved`: robust success at or above the threshold twice in a row;
+/// distances and `final_success` are the paper's evaluation's, `final_robust_success` the
+/// robust one's.
+pub const RESULTS_HEADER: &str = "benchmark,method,seed,solved,timesteps_to_solved,labels_to_solved,wall_s_to_solved,final_distance,best_distance,final_success,final_robust_success,env_steps,episodes,labels,wall_s";
 
 /// A finished cell, read back from its run directory.
 #[derive(Debug, Clone)]
@@ -27,16 +30,7 @@ pub struct CellResult {
 
 impl CellResult {
     pub fn solved(&self) -> bool {
-        self.summary.to_success.is_some()
-    }
-
-    /// The closest any evaluation came to the goal (NaN without a finite evaluation).
-    pub fn best_distance(&self) -> f32 {
-        self.rows
-            .iter()
-            .map(|r| r.eval_distance)
-            .filter(|d| d.is_finite())
-            .fold(f32::NAN, f32::min)
+        self.summary.solved.is_some()
     }
 }
 
@@ -101,20 +95,21 @@ pub fn results_csv(grid: &Grid, collected: &Collected) -> String {
     for r in &collected.results {
         let cell = &grid.cells[r.cell];
         let s = &r.summary;
-        let (t, l, w) = match &s.to_success {
+        let (t, l, w) = match &s.solved {
             Some(x) => (x.timesteps.to_string(), x.labels.to_string(), num(x.wall_s)),
             None => Default::default(),
         };
         let _ = writeln!(
             out,
-            "{},{},{},{},{t},{l},{w},{},{},{},{},{},{},{}",
+            "{},{},{},{},{t},{l},{w},{},{},{},{},{},{},{},{}",
             cell.benchmark,
             cell.method,
             cell.seed,
             r.solved(),
             num(s.final_eval_distance),
-            num(r.best_distance()),
+            num(s.best_eval_distance),
             num(s.final_eval_success),
+            num(s.final_robust_success),
             s.timesteps,
             s.episodes,
             s.labels,
@@ -148,6 +143,15 @@ fn mean_pm_std(values: &[f64]) -> String {
     format!("{m:.2} +- {s:.2}")
 }
 
+/// A median count of seconds with its unit ("-" stays as it is).
+fn seconds(median: String) -> String {
+    if median == "-" {
+        median
+    } else {
+        format!("{median} s")
+    }
+}
+
 fn count(x: f64) -> String {
     if x.fract() == 0.0 {
         format!("{x:.0}")
@@ -157,8 +161,8 @@ fn count(x: f64) -> String {
 }
 
 /// `results.md`: per benchmark, one row per method with the final and best eval distance
-/// (mean +- sample std across seeds), how many seeds were solved, and the median timesteps and
-/// labels to success over the solved seeds; then the cells with no result.
+/// (mean +- sample std across seeds), how many seeds were solved, and the median timesteps,
+/// labels and wall time to solved over the solved seeds; then the cells with no result.
 pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
     let mut out = format!("# Experiment `{}`\n\n", grid.name);
     if !grid.description.trim().is_empty() {
@@ -169,7 +173,9 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
         "From `{}` by `huge experiment`. Distances are the evaluations' mean final distance to the \
          goal: *final* is the last evaluation (at the end of the budget unless \
          `run.stop_on_success`), *best* the smallest; mean +- sample standard deviation across \
-         seeds. Medians to success are over the solved seeds.\n",
+         seeds. *Success* is the paper's evaluation (the task's start), *robust* the evaluation \
+         from drawn starts; a seed is *solved* once its robust success reaches the threshold at \
+         two consecutive evaluations. Medians to solved are over the solved seeds.\n",
         shown_from_root(&grid.file, &grid.root).display()
     );
     for bench in &grid.benchmarks {
@@ -179,8 +185,8 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
             bench.name,
             shown_from_root(&bench.config, &grid.root).display()
         );
-        out.push_str("| method | budget (env steps) | seeds | solved | final distance | best distance | final success | median timesteps to success | median labels to success |\n");
-        out.push_str("|---|---|---|---|---|---|---|---|---|\n");
+        out.push_str("| method | budget (env steps) | seeds | solved | final distance | best distance | final success | final robust success | median timesteps to solved | median labels to solved | median wall time to solved |\n");
+        out.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
         for method in &grid.methods {
             let cells: Vec<usize> = grid
                 .cells
@@ -213,27 +219,36 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
                 .iter()
                 .map(|r| r.summary.final_eval_distance as f64)
                 .collect();
-            let best_d: Vec<f64> = runs.iter().map(|r| r.best_distance() as f64).collect();
+            let best_d: Vec<f64> = runs
+                .iter()
+                .map(|r| r.summary.best_eval_distance as f64)
+                .collect();
             let final_s: Vec<f64> = runs
                 .iter()
                 .map(|r| r.summary.final_eval_success as f64)
                 .collect();
+            let final_robust: Vec<f64> = runs
+                .iter()
+                .map(|r| r.summary.final_robust_success as f64)
+                .collect();
             let to = |f: &dyn Fn(&huge_report::ToSuccess) -> f64| {
                 let v: Vec<f64> = solved
                     .iter()
-                    .filter_map(|r| r.summary.to_success.as_ref().map(f))
+                    .filter_map(|r| r.summary.solved.as_ref().map(f))
                     .collect();
                 median(&v).map_or("-".to_owned(), count)
             };
             let _ = writeln!(
                 out,
-                "| {method} | {budget} | {seeds} | {} of {n} | {} | {} | {} | {} | {} |",
+                "| {method} | {budget} | {seeds} | {} of {n} | {} | {} | {} | {} | {} | {} | {} |",
                 solved.len(),
                 mean_pm_std(&final_d),
                 mean_pm_std(&best_d),
                 mean_pm_std(&final_s),
+                mean_pm_std(&final_robust),
                 to(&|t| t.timesteps as f64),
                 to(&|t| t.labels as f64),
+                seconds(to(&|t| t.wall_s.round())),
             );
         }
         out.push('\n');

@@ -33,12 +33,15 @@ fn row(timesteps: u64, labels: u64, success: f32, distance: f32) -> MetricsRow {
         labels,
         eval_success: success,
         eval_distance: distance,
+        robust_success: success,
+        robust_distance: distance,
         wall_s: timesteps as f64 / 100.0,
     }
 }
 
-/// A run directory: metrics from `rows`, a summary from them (solved at the first eval with
-/// success >= 0.9), and the marker when `done`.
+/// A run directory: metrics from `rows` (robust success equal to the paper's), a summary from
+/// them (solved at the second of two consecutive evaluations with success >= 0.9), and the
+/// marker when `done`.
 fn cell(dir: &Path, rows: &[MetricsRow], done: bool) {
     let mut metrics = MetricsWriter::create(dir).unwrap();
     for r in rows {
@@ -58,12 +61,13 @@ fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
     let file = repo.experiment("hand", GRID);
     let out = repo.out("hand");
     let dir = |m: &str, s: u64| out.join("four_rooms").join(m).join(format!("s{s}"));
-    // a: seeds 1 and 2 solved (at 100 steps with 10 labels, at 300 with 30), seed 3 not.
+    // a: seeds 1 and 2 solved (at 200 steps with 20 labels, at 1000 with 90), seed 3 not.
     cell(
         &dir("a", 1),
         &[
             row(0, 0, 0.0, 1.0),
             row(100, 10, 1.0, 0.05),
+            row(200, 20, 0.95, 0.1),
             row(1000, 99, 0.8, 0.1),
         ],
         true,
@@ -113,29 +117,30 @@ fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
         lines,
         [
             RESULTS_HEADER,
-            // solved, to success (steps, labels, wall), final d, best d, final success,
-            // steps, episodes, labels (the last row's), wall time (the summary's).
-            "four_rooms,a,1,true,100,10,1,0.1,0.05,0.8,1000,50,99,12",
-            "four_rooms,a,2,true,300,30,3,0.2,0.2,1,1000,50,90,12",
-            "four_rooms,a,3,false,,,,0.6,0.4,0.2,1000,50,80,12",
-            "four_rooms,b,1,false,,,,1,1,0,1000,50,0,12",
+            // solved, to solved (steps, labels, wall), final d, best d, final success,
+            // final robust success, steps, episodes, labels (the last row's), wall time (the
+            // summary's).
+            "four_rooms,a,1,true,200,20,2,0.1,0.05,0.8,0.8,1000,50,99,12",
+            "four_rooms,a,2,true,1000,90,10,0.2,0.2,1,1,1000,50,90,12",
+            "four_rooms,a,3,false,,,,0.6,0.4,0.2,0.2,1000,50,80,12",
+            "four_rooms,b,1,false,,,,1,1,0,0,1000,50,0,12",
         ]
     );
 
     let md = std::fs::read_to_string(out.join(RESULTS_MD)).unwrap();
     // a: final distances 0.1, 0.2, 0.6: mean 0.3, std sqrt(((-0.2)^2 + (-0.1)^2 + 0.3^2) / 2)
     // = sqrt(0.07) = 0.2646. Best distances 0.05, 0.2, 0.4: mean 0.2167, std 0.1756. Final
-    // success 0.8, 1, 0.2: mean 0.6667, std 0.4163. Medians over the two solved seeds:
-    // (100 + 300) / 2 = 200 steps, (10 + 30) / 2 = 20 labels.
+    // success 0.8, 1, 0.2: mean 0.6667, std 0.4163 (robust the same). Medians over the two
+    // solved seeds: (200 + 1000) / 2 = 600 steps, (20 + 90) / 2 = 55 labels, (2 + 10) / 2 = 6 s.
     assert!(
         md.contains(
-            "| a | 1000 | 3 | 2 of 3 | 0.30 +- 0.26 | 0.22 +- 0.18 | 0.67 +- 0.42 | 200 | 20 |"
+            "| a | 1000 | 3 | 2 of 3 | 0.30 +- 0.26 | 0.22 +- 0.18 | 0.67 +- 0.42 | 0.67 +- 0.42 | 600 | 55 | 6 s |"
         ),
         "{md}"
     );
     // b: one seed, so std 0; nothing solved, so no medians.
     assert!(
-        md.contains("| b | 1000 | 1 (2 missing) | 0 of 1 | 1.00 +- 0.00 | 1.00 +- 0.00 | 0.00 +- 0.00 | - | - |"),
+        md.contains("| b | 1000 | 1 (2 missing) | 0 of 1 | 1.00 +- 0.00 | 1.00 +- 0.00 | 0.00 +- 0.00 | 0.00 +- 0.00 | - | - | - |"),
         "{md}"
     );
     assert!(

@@ -288,6 +288,8 @@ pub struct EvalMessage {
     pub episodes: u64,
     pub success: f64,
     pub distance: f64,
+    pub robust_success: f64,
+    pub robust_distance: f64,
     /// As in [`TrajectoryHeader::sequence`].
     pub sequence: u64,
     pub protocol_version: u32,
@@ -301,6 +303,8 @@ impl EvalMessage {
             episodes: e.episodes,
             success: e.success,
             distance: e.distance,
+            robust_success: e.robust_success,
+            robust_distance: e.robust_distance,
             sequence,
             protocol_version,
             reserved: 0,
@@ -313,6 +317,8 @@ impl EvalMessage {
             episodes: self.episodes,
             success: self.success,
             distance: self.distance,
+            robust_success: self.robust_success,
+            robust_distance: self.robust_distance,
         }
     }
 }
@@ -331,7 +337,7 @@ mod tests {
             3 * 8 + 4 * 4 + 3 * 4 * MAX_QUERY_DIM
         );
         assert_eq!(size_of::<LabelMessage>(), size_of::<QueryMessage>() + 3 * 8);
-        assert_eq!(size_of::<EvalMessage>(), 5 * 8 + 4 + 4);
+        assert_eq!(size_of::<EvalMessage>(), 7 * 8 + 4 + 4);
         assert_eq!(align_of::<TrajectoryHeader>(), 8);
     }
 
@@ -400,6 +406,8 @@ mod tests {
             episodes: 100,
             success: 0.5,
             distance: 0.25,
+            robust_success: 0.25,
+            robust_distance: 0.5,
         };
         assert_eq!(EvalMessage::encode(&e, 1, 1).decode(), e);
     }

@@ -185,6 +185,8 @@ fn every_evaluation_record_reaches_the_supervisor_once_and_in_order() {
                 episodes: 50 * evaluation,
                 success: 0.5,
                 distance: 0.25,
+                robust_success: 0.25,
+                robust_distance: 0.5,
             })
             .unwrap();
     }

@@ -10,7 +10,7 @@
 //! ```
 
 /// Bumped whenever the layout or meaning of a message changes; peers refuse a mismatch.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Why an episode was run; the learner trains on all kinds, evaluation never feeds the selector.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -186,9 +186,13 @@ pub struct EvalRecord {
     pub evaluation: u64,
     /// The run's episodes when it was run (all rollout workers).
     pub episodes: u64,
-    /// Mean success and mean final oracle distance over the evaluation's episodes.
+    /// Mean success and mean final oracle distance over the paper's evaluation episodes
+    /// (the task's start).
     pub success: f64,
     pub distance: f64,
+    /// The same over the robust evaluation's episodes (drawn starts).
+    pub robust_success: f64,
+    pub robust_distance: f64,
 }
 
 #[cfg(test)]

@@ -16,5 +16,5 @@ mod table;
 
 pub use metrics::{read_metrics, MetricsRow, MetricsWriter, METRICS_FILE, METRICS_HEADER};
 pub use plot::{fonts_available, plot_learning_curve, FONT};
-pub use summary::{first_success, Summary, ToSuccess, SUMMARY_FILE};
+pub use summary::{first_success, solved_at, solved_now, Summary, ToSuccess, SUMMARY_FILE};
 pub use table::{mean_std, results_table};

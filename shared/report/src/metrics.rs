@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 pub const METRICS_FILE: &str = "metrics.csv";
 
 /// The first line of every `metrics.csv`; the column order of [`MetricsRow`].
-pub const METRICS_HEADER: &str = "timesteps,episodes,labels,eval_success,eval_distance,wall_s";
+pub const METRICS_HEADER: &str =
+    "timesteps,episodes,labels,eval_success,eval_distance,robust_success,robust_distance,wall_s";
 
 /// One evaluation: where the run was (counters and wall time) and how well it did.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -25,10 +26,13 @@ pub struct MetricsRow {
     pub episodes: u64,
     /// Human (or synthetic) comparison labels received so far.
     pub labels: u64,
-    /// Fraction of evaluation episodes that reached their goal, in 0..=1.
+    /// The paper's evaluation (the task's start): the fraction of its episodes that reached
+    /// the goal, in 0..=1, and the mean oracle distance of their final states to it.
     pub eval_success: f32,
-    /// Mean distance between the final state and the goal over the evaluation episodes.
     pub eval_distance: f32,
+    /// The same for the robust evaluation (drawn starts, `eval.robust_episodes`).
+    pub robust_success: f32,
+    pub robust_distance: f32,
     /// Seconds since the run started.
     pub wall_s: f64,
 }
@@ -38,12 +42,14 @@ impl MetricsRow {
     /// parses back to the same value, so a round trip through the file is exact.
     fn to_csv_line(self) -> String {
         format!(
-            "{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{}\n",
             self.timesteps,
             self.episodes,
             self.labels,
             self.eval_success,
             self.eval_distance,
+            self.robust_success,
+            self.robust_distance,
             self.wall_s
         )
     }
@@ -51,8 +57,12 @@ impl MetricsRow {
     /// Parses one CSV line (without its newline); the error says which column was wrong.
     fn from_csv_line(line: &str) -> Result<Self> {
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if fields.len() != 6 {
-            bail!("expected 6 comma-separated fields, found {}", fields.len());
+        let columns = METRICS_HEADER.split(',').count();
+        if fields.len() != columns {
+            bail!(
+                "expected {columns} comma-separated fields, found {}",
+                fields.len()
+            );
         }
         fn field<T: std::str::FromStr>(fields: &[&str], i: usize) -> Result<T>
         where
@@ -69,7 +79,9 @@ impl MetricsRow {
             labels: field(&fields, 2)?,
             eval_success: field(&fields, 3)?,
             eval_distance: field(&fields, 4)?,
-            wall_s: field(&fields, 5)?,
+            robust_success: field(&fields, 5)?,
+            robust_distance: field(&fields, 6)?,
+            wall_s: field(&fields, 7)?,
         })
     }
 }
@@ -182,6 +194,8 @@ pub(crate) mod tests {
                 labels: 0,
                 eval_success: 0.0,
                 eval_distance: 1.25,
+                robust_success: 0.0,
+                robust_distance: 1.5,
                 wall_s: 0.5,
             },
             MetricsRow {
@@ -190,6 +204,8 @@ pub(crate) mod tests {
                 labels: 20,
                 eval_success: 0.1,
                 eval_distance: 0.8,
+                robust_success: 0.5,
+                robust_distance: 0.6,
                 wall_s: 12.125,
             },
             MetricsRow {
@@ -198,6 +214,8 @@ pub(crate) mod tests {
                 labels: 40,
                 eval_success: 2.0 / 3.0,
                 eval_distance: 0.1,
+                robust_success: 0.75,
+                robust_distance: 0.2,
                 wall_s: 1e-9,
             },
         ]

@@ -12,8 +12,8 @@ use crate::MetricsRow;
 /// The file name of the summary inside a run directory.
 pub const SUMMARY_FILE: &str = "summary.json";
 
-/// How much a run had spent when its evaluation success first reached the threshold: the
-/// sample-efficiency numbers HUGE is about (steps, episodes and, above all, human labels).
+/// How much a run had spent when it reached a success criterion: the sample-efficiency
+/// numbers HUGE is about (steps, episodes and, above all, human labels).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ToSuccess {
     /// The success ratio that counted as solved.
@@ -37,17 +37,30 @@ pub struct Summary {
     pub timesteps: u64,
     pub episodes: u64,
     pub labels: u64,
+    /// The paper's evaluation at the run's last evaluation (the end of its budget, unless it
+    /// stopped once solved) and at its best.
     #[serde(deserialize_with = "null_as_nan")]
     pub final_eval_success: f32,
     #[serde(deserialize_with = "null_as_nan")]
     pub final_eval_distance: f32,
     #[serde(deserialize_with = "null_as_nan")]
     pub best_eval_success: f32,
+    #[serde(deserialize_with = "null_as_nan")]
+    pub best_eval_distance: f32,
+    /// The robust evaluation, likewise.
+    #[serde(deserialize_with = "null_as_nan")]
+    pub final_robust_success: f32,
+    #[serde(deserialize_with = "null_as_nan")]
+    pub final_robust_distance: f32,
+    #[serde(deserialize_with = "null_as_nan")]
+    pub best_robust_success: f32,
     pub wall_s: f64,
     /// The success ratio that counts as solved; kept here too so that "not reached" says what.
     pub success_threshold: f32,
-    /// `None` when the run never reached `success_threshold`.
-    pub to_success: Option<ToSuccess>,
+    /// Where the run was solved ([`solved_at`]); `None` when it never was.
+    pub solved: Option<ToSuccess>,
+    /// Where the paper's evaluation first reached `success_threshold` ([`first_success`]).
+    pub paper_success: Option<ToSuccess>,
 }
 
 /// serde_json writes a NaN float as `null`; this reads it back.
@@ -55,17 +68,38 @@ fn null_as_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
     Ok(Option::<f32>::deserialize(d)?.unwrap_or(f32::NAN))
 }
 
-/// The first evaluation with `eval_success >= threshold`, in file order (which is time order).
+impl ToSuccess {
+    fn at(row: &MetricsRow, threshold: f32) -> ToSuccess {
+        ToSuccess {
+            threshold,
+            timesteps: row.timesteps,
+            episodes: row.episodes,
+            labels: row.labels,
+            wall_s: row.wall_s,
+        }
+    }
+}
+
+/// The first evaluation with the paper's `eval_success >= threshold`, in file order (which is
+/// time order).
 pub fn first_success(rows: &[MetricsRow], threshold: f32) -> Option<ToSuccess> {
     rows.iter()
         .find(|r| r.eval_success >= threshold)
-        .map(|r| ToSuccess {
-            threshold,
-            timesteps: r.timesteps,
-            episodes: r.episodes,
-            labels: r.labels,
-            wall_s: r.wall_s,
-        })
+        .map(|r| ToSuccess::at(r, threshold))
+}
+
+/// Where a run counts as solved: the second of the first two consecutive evaluations whose
+/// robust success is at or above `threshold` (one lucky evaluation is not enough).
+pub fn solved_at(rows: &[MetricsRow], threshold: f32) -> Option<ToSuccess> {
+    rows.windows(2)
+        .find(|w| w.iter().all(|r| r.robust_success >= threshold))
+        .map(|w| ToSuccess::at(&w[1], threshold))
+}
+
+/// Whether the last two evaluations solve the run (the drivers stop there with
+/// `run.stop_on_success`).
+pub fn solved_now(rows: &[MetricsRow], threshold: f32) -> bool {
+    rows.len() >= 2 && solved_at(&rows[rows.len() - 2..], threshold).is_some()
 }
 
 impl Summary {
@@ -90,11 +124,19 @@ impl Summary {
             labels: last.map_or(0, |r| r.labels),
             final_eval_success: last.map_or(f32::NAN, |r| r.eval_success),
             final_eval_distance: last.map_or(f32::NAN, |r| r.eval_distance),
-            // f32::max ignores NaN, so one broken evaluation does not hide the best one.
+            // f32::max and min ignore NaN, so one broken evaluation does not hide the best one.
             best_eval_success: rows.iter().map(|r| r.eval_success).fold(f32::NAN, f32::max),
+            best_eval_distance: rows.iter().map(|r| r.eval_distance).fold(f32::NAN, f32::min),
+            final_robust_success: last.map_or(f32::NAN, |r| r.robust_success),
+            final_robust_distance: last.map_or(f32::NAN, |r| r.robust_distance),
+            best_robust_success: rows
+                .iter()
+                .map(|r| r.robust_success)
+                .fold(f32::NAN, f32::max),
             wall_s: last.map_or(0.0, |r| r.wall_s),
             success_threshold,
-            to_success: first_success(rows, success_threshold),
+            solved: solved_at(rows, success_threshold),
+            paper_success: first_success(rows, success_threshold),
         }
     }
 
@@ -146,7 +188,7 @@ impl Summary {
                 format!("{x:.4}")
             }
         };
-        let reached = match &self.to_success {
+        let reached = |to: &Option<ToSuccess>| match to {
             Some(t) => format!(
                 "{} timesteps, {} episodes, {} labels, {}",
                 t.timesteps,
@@ -168,9 +210,19 @@ impl Summary {
             ("final eval success", percent(self.final_eval_success)),
             ("final eval distance", distance(self.final_eval_distance)),
             ("best eval success", percent(self.best_eval_success)),
+            ("best eval distance", distance(self.best_eval_distance)),
+            ("final robust success", percent(self.final_robust_success)),
+            ("final robust distance", distance(self.final_robust_distance)),
             (
-                &*format!("success >= {}", percent(self.success_threshold)),
-                reached,
+                &*format!("eval success >= {}", percent(self.success_threshold)),
+                reached(&self.paper_success),
+            ),
+            (
+                &*format!(
+                    "solved (robust >= {}, twice)",
+                    percent(self.success_threshold)
+                ),
+                reached(&self.solved),
             ),
         ]
         .map(|(k, v)| (k.to_owned(), v));
@@ -222,11 +274,36 @@ mod tests {
     }
 
     #[test]
+    fn a_run_is_solved_at_the_second_of_two_consecutive_robust_successes() {
+        let rows = rows();
+        let robust = |values: &[f32]| -> Vec<MetricsRow> {
+            values
+                .iter()
+                .zip(rows.iter().cycle())
+                .enumerate()
+                .map(|(i, (&r, row))| MetricsRow {
+                    episodes: 50 * i as u64,
+                    robust_success: r,
+                    ..*row
+                })
+                .collect()
+        };
+        // One lucky evaluation between failures does not count.
+        assert_eq!(solved_at(&robust(&[0.0, 0.95, 0.5, 0.9, 1.0]), 0.9).unwrap().episodes, 200);
+        assert_eq!(solved_at(&robust(&[0.95, 0.0, 0.95]), 0.9), None);
+        assert!(solved_now(&robust(&[0.0, 0.9, 0.9]), 0.9));
+        assert!(!solved_now(&robust(&[0.9, 0.9, 0.0]), 0.9));
+        assert!(!solved_now(&robust(&[1.0]), 0.9));
+    }
+
+    #[test]
     fn the_summary_is_written_atomically_as_json() {
         let dir = tempfile::tempdir().unwrap();
         let summary = Summary::from_rows("pm-1", "pointmass_rooms", "huge", 7, &rows(), 0.5);
         assert_eq!(summary.best_eval_success, 2.0 / 3.0);
-        assert_eq!(summary.to_success.unwrap().labels, 40);
+        assert_eq!(summary.solved.unwrap().labels, 40);
+        assert_eq!(summary.paper_success.unwrap().labels, 40);
+        assert_eq!(summary.best_eval_distance, 0.1);
 
         let path = summary.write(dir.path()).unwrap();
         assert_eq!(path, dir.path().join(SUMMARY_FILE));
@@ -249,7 +326,7 @@ mod tests {
         let empty = Summary::from_rows("pm-2", "pointmass_rooms", "huge", 8, &[], 0.5);
         let back = Summary::read(&empty.write(dir.path()).unwrap()).unwrap();
         assert!(back.final_eval_success.is_nan() && back.best_eval_success.is_nan());
-        assert_eq!(back.to_success, None);
+        assert_eq!(back.solved, None);
     }
 
     #[test]

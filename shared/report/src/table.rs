@@ -23,10 +23,10 @@ pub fn mean_std(values: &[f64]) -> (f64, f64) {
 pub fn results_table(summaries: &[Summary]) -> String {
     let mut out = String::new();
     let dash = || "not reached".to_owned();
-    out.push_str("| run | algorithm | seed | timesteps to success | episodes to success | labels to success | wall time to success | final eval success | final eval distance | timesteps run |\n");
+    out.push_str("| run | algorithm | seed | timesteps to solved | episodes to solved | labels to solved | wall time to solved | final eval success | final eval distance | timesteps run |\n");
     out.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for s in summaries {
-        let (t, e, l, w) = match &s.to_success {
+        let (t, e, l, w) = match &s.solved {
             Some(x) => (
                 x.timesteps.to_string(),
                 x.episodes.to_string(),
@@ -47,7 +47,7 @@ pub fn results_table(summaries: &[Summary]) -> String {
         );
     }
     out.push('\n');
-    out.push_str("| algorithm | runs | solved (eval success >= threshold) | final eval distance, mean +- std |\n|---|---|---|---|\n");
+    out.push_str("| algorithm | runs | solved (robust success >= threshold twice) | final eval distance, mean +- std |\n|---|---|---|---|\n");
     let mut algorithms: Vec<&str> = summaries.iter().map(|s| s.algorithm.as_str()).collect();
     algorithms.dedup();
     algorithms.sort();
@@ -59,7 +59,7 @@ pub fn results_table(summaries: &[Summary]) -> String {
             .collect();
         let distances: Vec<f64> = runs.iter().map(|s| s.final_eval_distance as f64).collect();
         let (mean, std) = mean_std(&distances);
-        let solved = runs.iter().filter(|s| s.to_success.is_some()).count();
+        let solved = runs.iter().filter(|s| s.solved.is_some()).count();
         let _ = writeln!(
             out,
             "| {algorithm} | {} | {solved} of {} | {mean:.2} +- {std:.2} |",
@@ -90,11 +90,13 @@ mod tests {
             labels: 2,
             eval_success: 1.0,
             eval_distance: 0.01,
+            robust_success: 1.0,
+            robust_distance: 0.01,
             wall_s: 3.0,
-        }];
+        }; 2];
         let a = Summary::from_rows("a", "four_rooms", "huge", 0, &rows, 0.9);
         let mut b = Summary::from_rows("b", "four_rooms", "gcsl", 1, &rows, 0.9);
-        b.to_success = None;
+        b.solved = None;
         b.final_eval_distance = 1.2;
         let table = results_table(&[a, b]);
         assert!(

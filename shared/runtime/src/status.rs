@@ -75,6 +75,9 @@ pub struct RolloutStatus {
     pub selector_version: u64,
     pub eval_success: Option<f64>,
     pub eval_distance: Option<f64>,
+    /// The robust evaluation's success at the latest evaluation.
+    #[serde(default)]
+    pub robust_success: Option<f64>,
     /// Diagnostics by the oracle (never shown to the algorithm).
     pub frontier_goal_distance: Option<f64>,
     pub best_explored_distance: Option<f64>,

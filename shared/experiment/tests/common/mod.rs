@@ -53,12 +53,12 @@ mkdir -p "$dir" "$ctl/running"
 touch "$ctl/running/$id"
 echo "concurrent $(ls "$ctl/running" | wc -l)" >> "$ctl/concurrency.log"
 if [ "$alg" = huge ]; then
-  mid=0.5; final_s=1; final_d=0.0$seed; labels=80
+  mid=0.5; final_s=1; final_d=0.0$seed; best_d=$final_d; labels=80
   to='{ "threshold": 0.9, "timesteps": 2000, "episodes": 40, "labels": 80, "wall_s": 10.0 }'
 else
-  mid=0; final_s=0; final_d=1.$seed; labels=0; to=null
+  mid=0; final_s=0; final_d=1.$seed; best_d=0.8; labels=0; to=null
 fi
-printf 'timesteps,episodes,labels,eval_success,eval_distance,wall_s\n0,0,0,0,1.5,0.5\n1000,20,%s,%s,0.8,5\n' $((labels / 2)) $mid > "$dir/metrics.csv"
+printf 'timesteps,episodes,labels,eval_success,eval_distance,robust_success,robust_distance,wall_s\n0,0,0,0,1.5,0,1.5,0.5\n1000,20,%s,%s,0.8,%s,0.8,5\n' $((labels / 2)) $mid $mid > "$dir/metrics.csv"
 if [ -e "$ctl/hang-$id" ]; then
   echo $$ > "$ctl/pid-$id"
   # An ignored signal stays ignored across exec.
@@ -84,7 +84,7 @@ if [ -e "$ctl/wait-$id" ]; then
   done
 fi
 [ -e "$ctl/delay" ] && sleep "$(cat "$ctl/delay")"
-printf '2000,40,%s,%s,%s,10\n' $labels $final_s $final_d >> "$dir/metrics.csv"
+printf '2000,40,%s,%s,%s,%s,%s,10\n' $labels $final_s $final_d $final_s $final_d >> "$dir/metrics.csv"
 cat > "$dir/.summary.tmp" <<JSON
 {
   "run_name": "s$seed",
@@ -97,9 +97,14 @@ cat > "$dir/.summary.tmp" <<JSON
   "final_eval_success": $final_s,
   "final_eval_distance": $final_d,
   "best_eval_success": $final_s,
+  "best_eval_distance": $best_d,
+  "final_robust_success": $final_s,
+  "final_robust_distance": $final_d,
+  "best_robust_success": $final_s,
   "wall_s": 10.5,
   "success_threshold": 0.9,
-  "to_success": $to
+  "solved": $to,
+  "paper_success": $to
 }
 JSON
 mv "$dir/.summary.tmp" "$dir/summary.json"
