@@ -22,7 +22,7 @@
 pub mod process;
 
 use anyhow::Result;
-use huge_config::{Algorithm, RunConfig, Schedule};
+use huge_config::{Algorithm, RandomActions, RunConfig, Schedule};
 use huge_envs::{Action, Env, EnvSpec};
 use huge_learn::net::NetConfig;
 use huge_learn::policy::{argmax, sample_softmax_t, ActionKind, Policy};
@@ -294,7 +294,12 @@ impl RolloutWorker {
         for step in 0..explore_steps {
             // The first random action is always new; later ones repeat `self.action`.
             if step == 0 || !self.rng.gen_bool(r.repeat_action_prob) {
-                random_action(&self.action_kind, &mut self.rng, &mut self.action);
+                random_action(
+                    &self.action_kind,
+                    r.random_actions,
+                    &mut self.rng,
+                    &mut self.action,
+                );
             }
             self.step(&mut trajectory);
         }
@@ -505,13 +510,25 @@ impl RolloutWorker {
     }
 }
 
-/// A uniformly random action, in its stored form.
-fn random_action(kind: &ActionKind, rng: &mut impl Rng, out: &mut [f32]) {
+/// A random action, in its stored form: a uniform index, or a continuous action drawn as
+/// `rollout.random_actions` says.
+fn random_action(
+    kind: &ActionKind,
+    distribution: RandomActions,
+    rng: &mut impl Rng,
+    out: &mut [f32],
+) {
     match kind {
         ActionKind::Discrete { n } => out[0] = rng.gen_range(0..*n) as f32,
         ActionKind::Continuous { low, high } => {
-            for ((o, l), h) in out.iter_mut().zip(low).zip(high) {
-                *o = rng.gen_range(*l..=*h);
+            for ((o, &l), &h) in out.iter_mut().zip(low).zip(high) {
+                *o = match distribution {
+                    RandomActions::Uniform => rng.gen_range(l..=h),
+                    RandomActions::Normal => {
+                        let z: f32 = rng.sample(rand_distr::StandardNormal);
+                        ((l + h) / 2.0 + z * (h - l) / 2.0).clamp(l, h)
+                    }
+                };
             }
         }
     }
@@ -519,4 +536,33 @@ fn random_action(kind: &ActionKind, rng: &mut impl Rng, out: &mut [f32]) {
 
 fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_random_actions_stay_in_the_box_and_gather_around_its_centre() {
+        let kind = ActionKind::Continuous {
+            low: vec![0.3, -0.45],
+            high: vec![0.7, 0.45],
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut a = [0.0f32; 2];
+        let (mut inner, mut clipped, n) = (0, 0, 10_000);
+        for _ in 0..n {
+            random_action(&kind, RandomActions::Normal, &mut rng, &mut a);
+            assert!((0.3..=0.7).contains(&a[0]) && (-0.45..=0.45).contains(&a[1]), "{a:?}");
+            // The standard deviation in x is the half-width, 0.2: |z| < 0.5 within 0.1.
+            inner += ((a[0] - 0.5).abs() < 0.1) as usize;
+            clipped += (a[0] == 0.3 || a[0] == 0.7) as usize;
+        }
+        // A normal puts 38.3 % within half a standard deviation of its mean ...
+        let inner = inner as f64 / n as f64;
+        assert!((0.35..0.42).contains(&inner), "{inner}");
+        // ... and 31.7 % beyond one, which the box (one standard deviation each side) clips.
+        let clipped = clipped as f64 / n as f64;
+        assert!((0.29..0.345).contains(&clipped), "{clipped}");
+    }
 }

@@ -181,6 +181,18 @@ pub enum TimestepAccounting {
     Horizon,
 }
 
+/// The distribution of random continuous actions.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RandomActions {
+    /// Uniform over the action box.
+    #[default]
+    Uniform,
+    /// Normal around the box's centre with half its width as standard deviation, clipped to
+    /// the box (the original's for the pick-and-place benchmarks).
+    Normal,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RolloutConfig {
@@ -190,6 +202,9 @@ pub struct RolloutConfig {
     pub frontier_every: usize,
     pub explore_length: usize,
     pub repeat_action_prob: f64,
+    /// How a random continuous action is drawn (discrete ones are always uniform).
+    #[serde(default)]
+    pub random_actions: RandomActions,
     pub remove_redundant_steps: bool,
     /// End the go phase when the commanded goal is reached (`Env::reached`) and explore at
     /// once, instead of acting toward a goal already there until the frontier's step.

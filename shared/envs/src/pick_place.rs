@@ -215,8 +215,8 @@ pick_place_params! {
     goal_threshold: f32,
     /// ... and within this of its goal height.
     height_tolerance: f32,
-    /// The oracle's bonus per object still to place (1 here; the original's is the number of
-    /// objects: docs/PAPER.md, "Departures").
+    /// The oracle's bonus per object still to place: the number of objects, as in the
+    /// original (its distances, and the paper's Table D.10, are on that scale).
     bonus: f32,
     /// The suction cup's reach around the action point.
     suction_radius: f32,
@@ -266,7 +266,7 @@ impl StackingParams {
             action_high: [0.7, 0.45],
             goal_threshold: 0.02,
             height_tolerance: 0.01,
-            bonus: 1.0,
+            bonus: 3.0,
             suction_radius: 0.005,
             drop_gap: 0.002,
             start_noise: 0.0,
@@ -326,6 +326,7 @@ impl StackingParams {
                 },
             ],
             goal_ee: stacking.ee_start,
+            bonus: 4.0,
             ..stacking
         }
     }

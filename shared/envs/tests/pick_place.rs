@@ -234,6 +234,8 @@ fn a_pick_right_after_set_object_position_sees_the_new_pose() {
 fn the_oracle_matches_the_papers_formula_at_hand_computed_states() {
     let env = stacking();
     let g = env.final_goal().to_vec();
+    // The bonus per object still to place is the number of objects (the original's).
+    const BONUS: f32 = 3.0;
     let table = HALF;
     // Nothing placed: ee (0.4, 0.0), red at its start (0.5, 0.2).
     // |ee - red| = sqrt(0.1^2 + 0.2^2) = 0.2236068;
@@ -248,9 +250,9 @@ fn the_oracle_matches_the_papers_formula_at_hand_computed_states() {
     );
     let want = (0.1f32 * 0.1 + 0.2 * 0.2).sqrt()
         + (0.153125f32 * 0.153125 + 0.01875 * 0.01875).sqrt()
-        + 2.0;
+        + 2.0 * BONUS;
     assert!((env.oracle_distance(&s, &g) - want).abs() < 1e-5);
-    assert!((want - 2.3778755).abs() < 1e-5);
+    assert!((want - 6.3778755).abs() < 1e-5);
 
     // Red at its goal on the table: the next term is green's. ee (0.6, 0.0), green at
     // (0.45, 0.1): |ee - green| = sqrt(0.15^2 + 0.1^2) = 0.1802776, |green - goal| =
@@ -265,9 +267,9 @@ fn the_oracle_matches_the_papers_formula_at_hand_computed_states() {
     );
     let want = (0.15f32 * 0.15 + 0.1 * 0.1).sqrt()
         + (0.203125f32 * 0.203125 + 0.08125 * 0.08125).sqrt()
-        + 1.0;
+        + BONUS;
     assert!((env.oracle_distance(&s, &g) - want).abs() < 1e-5);
-    assert!((want - 1.3990502).abs() < 1e-5);
+    assert!((want - 3.3990502).abs() < 1e-5);
 
     // Red and green stacked: blue's term, no bonus. ee at the goal, blue at (0.653125, 0.0):
     // |ee - blue| = 0.18125, |blue - goal| = 0.18125.
@@ -302,7 +304,7 @@ fn the_oracle_matches_the_papers_formula_at_hand_computed_states() {
             [BLUE_START[0], BLUE_START[1], table],
         ],
     );
-    let want = (0.153125f32 * 0.153125 + 0.01875 * 0.01875).sqrt() + 2.0;
+    let want = (0.153125f32 * 0.153125 + 0.01875 * 0.01875).sqrt() + 2.0 * BONUS;
     assert!((env.oracle_distance(&s, &g) - want).abs() < 1e-5);
 
     // Red over its goal but two blocks up (on something else): not at its goal.
@@ -314,7 +316,7 @@ fn the_oracle_matches_the_papers_formula_at_hand_computed_states() {
             [BLUE_START[0], BLUE_START[1], table],
         ],
     );
-    assert!((env.oracle_distance(&s, &g) - 2.0).abs() < 1e-5);
+    assert!((env.oracle_distance(&s, &g) - 2.0 * BONUS).abs() < 1e-5);
 }
 
 #[test]
@@ -649,6 +651,8 @@ const STAR_Z: f32 = 0.15;
 fn the_bandu_oracle_matches_the_papers_formula_at_hand_computed_states() {
     let env = bandu();
     let g = env.final_goal().to_vec();
+    // The bonus per object still to place is the number of objects (the original's).
+    const BONUS: f32 = 4.0;
     let starts = [
         [0.41249626, -0.2],
         [0.5, 0.2],
@@ -668,15 +672,16 @@ fn the_bandu_oracle_matches_the_papers_formula_at_hand_computed_states() {
             at(starts[3], 0.025),
         ],
     );
-    let want = (0.1f32 * 0.1 + 0.2 * 0.2).sqrt() + (0.17f32 * 0.17 + 0.4 * 0.4).sqrt() + 3.0;
+    let want = (0.1f32 * 0.1 + 0.2 * 0.2).sqrt() + (0.17f32 * 0.17 + 0.4 * 0.4).sqrt()
+        + 3.0 * BONUS;
     assert!(
         (env.oracle_distance(&s, &g) - want).abs() < 1e-5,
         "{}",
         env.oracle_distance(&s, &g)
     );
-    assert!((want - 3.6582331).abs() < 1e-5);
+    assert!((want - 12.6582331).abs() < 1e-5);
     // Both pillars up: the block's term with 1 bonus. ee (0.57, 0.14), block at (0.47, 0.14):
-    // 0.1 + 0.1 + 1.
+    // 0.1 + 0.1 + 4.
     let s = bandu_state(
         [0.57, 0.14],
         [
@@ -686,7 +691,7 @@ fn the_bandu_oracle_matches_the_papers_formula_at_hand_computed_states() {
             at(starts[3], 0.025),
         ],
     );
-    assert!((env.oracle_distance(&s, &g) - 1.2).abs() < 1e-5);
+    assert!((env.oracle_distance(&s, &g) - (0.2 + BONUS)).abs() < 1e-5);
     // All but the star: the star's term, no bonus. ee (0.6, 0.14), star at (0.6, -0.2):
     // 0.34 + sqrt(0.03^2 + 0.34^2) = 0.34 + 0.3413210.
     let s = bandu_state(
@@ -701,7 +706,7 @@ fn the_bandu_oracle_matches_the_papers_formula_at_hand_computed_states() {
     let want = 0.34 + (0.03f32 * 0.03 + 0.34 * 0.34).sqrt();
     assert!((env.oracle_distance(&s, &g) - want).abs() < 1e-5);
     // The cylinder alone: the triangle's term with 2 bonuses; ee on the triangle at (0.5,
-    // 0.2): 0 + sqrt(0.07^2 + 0.12^2) = 0.1389244 + 2.
+    // 0.2): 0 + sqrt(0.07^2 + 0.12^2) = 0.1389244 + 2 bonuses.
     let s = bandu_state(
         [0.5, 0.2],
         [
@@ -711,7 +716,7 @@ fn the_bandu_oracle_matches_the_papers_formula_at_hand_computed_states() {
             at(starts[3], 0.025),
         ],
     );
-    let want = (0.07f32 * 0.07 + 0.12 * 0.12).sqrt() + 2.0;
+    let want = (0.07f32 * 0.07 + 0.12 * 0.12).sqrt() + 2.0 * BONUS;
     assert!((env.oracle_distance(&s, &g) - want).abs() < 1e-5);
 }
 
