@@ -204,8 +204,7 @@ pick_place_params! {
     /// The end-effector part of the final goal. Stacking: the stack's goal (the original's
     /// first-stacked object's goal). Bandu: the hand's start, a bare spot, so that the finished
     /// castle with the hand there is a state the hand can reach (a pick over bare table after
-    /// the last place) and stay in; over the castle it could only end by placing
-    /// (docs/RESULTS.md, Bandu).
+    /// the last place) and stay in; over the castle it could only end by placing.
     goal_ee: [f32; 2],
     /// The action box: actions are clipped to `[action_low, action_high]`.
     action_low: [f32; 2],
