@@ -54,8 +54,8 @@
 //!
 //! Outputs, in the output directory (also after `--collect`): `results.csv` (one row per
 //! finished cell), `results.md` (a table per benchmark: per method, final and best eval
-//! distance as mean +- std across seeds, solved k of n, median timesteps and labels to
-//! success), `curve-<benchmark>.png` (mean eval success and distance against timesteps with a
+//! distance as mean +- std across seeds, the paper's and the robust success, solved k of n,
+//! the median horizon-charged steps run, median timesteps, labels and wall time to solved), `curve-<benchmark>.png` (mean eval success and distance against timesteps with a
 //! +- std band, one colour per method), `logs/` (each cell's `huge run` output) and
 //! `experiment.toml` (the file as last run).
 //!

@@ -17,7 +17,9 @@ pub const RESULTS_MD: &str = "results.md";
 /// `solved` and `*_to_solved`: robust success at or above the threshold twice in a row;
 /// distances and `final_success` are the paper's evaluation's, `final_robust_success` the
 /// robust one's.
-pub const RESULTS_HEADER: &str = "benchmark,method,seed,solved,timesteps_to_solved,labels_to_solved,wall_s_to_solved,final_distance,best_distance,final_success,final_robust_success,env_steps,episodes,labels,wall_s";
+/// `horizon_charged_steps` is the run's episodes times the horizon: its budget as the original
+/// counted it.
+pub const RESULTS_HEADER: &str = "benchmark,method,seed,solved,timesteps_to_solved,labels_to_solved,wall_s_to_solved,final_distance,best_distance,final_success,final_robust_success,env_steps,horizon_charged_steps,episodes,labels,wall_s";
 
 /// A finished cell, read back from its run directory.
 #[derive(Debug, Clone)]
@@ -101,7 +103,7 @@ pub fn results_csv(grid: &Grid, collected: &Collected) -> String {
         };
         let _ = writeln!(
             out,
-            "{},{},{},{},{t},{l},{w},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{t},{l},{w},{},{},{},{},{},{},{},{},{}",
             cell.benchmark,
             cell.method,
             cell.seed,
@@ -111,6 +113,7 @@ pub fn results_csv(grid: &Grid, collected: &Collected) -> String {
             num(s.final_eval_success),
             num(s.final_robust_success),
             s.timesteps,
+            s.episodes * cell.horizon as u64,
             s.episodes,
             s.labels,
             num(s.wall_s),
@@ -185,8 +188,8 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
             bench.name,
             shown_from_root(&bench.config, &grid.root).display()
         );
-        out.push_str("| method | budget (env steps) | seeds | solved | final distance | best distance | final success | final robust success | median timesteps to solved | median labels to solved | median wall time to solved |\n");
-        out.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+        out.push_str("| method | budget (env steps) | horizon-charged steps run | seeds | solved | final distance | best distance | final success | final robust success | median timesteps to solved | median labels to solved | median wall time to solved |\n");
+        out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         for method in &grid.methods {
             let cells: Vec<usize> = grid
                 .cells
@@ -215,6 +218,12 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
                 format!("{n} ({absent} missing)")
             };
             let solved: Vec<&&CellResult> = runs.iter().filter(|r| r.solved()).collect();
+            // What the runs spent as the original counted it: a full horizon per episode.
+            let charged: Vec<f64> = runs
+                .iter()
+                .map(|r| (r.summary.episodes * grid.cells[r.cell].horizon as u64) as f64)
+                .collect();
+            let charged = median(&charged).map_or("-".to_owned(), |m| format!("{m:.0} (median)"));
             let final_d: Vec<f64> = runs
                 .iter()
                 .map(|r| r.summary.final_eval_distance as f64)
@@ -240,7 +249,7 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
             };
             let _ = writeln!(
                 out,
-                "| {method} | {budget} | {seeds} | {} of {n} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {method} | {budget} | {charged} | {seeds} | {} of {n} | {} | {} | {} | {} | {} | {} | {} |",
                 solved.len(),
                 mean_pm_std(&final_d),
                 mean_pm_std(&best_d),

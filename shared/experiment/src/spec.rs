@@ -90,6 +90,8 @@ pub struct Cell {
     pub lockstep: bool,
     /// `run.timesteps` of the cell's config once every override is applied.
     pub budget: u64,
+    /// `rollout.horizon` of the cell's config: what the original charges per episode.
+    pub horizon: usize,
     /// The run directory, `<out>/<benchmark>/<method>/s<seed>/` (absolute).
     pub dir: PathBuf,
 }
@@ -284,6 +286,7 @@ impl Grid {
                         overrides: overrides.clone(),
                         lockstep: method.lockstep.unwrap_or(spec.lockstep),
                         budget: config.run.timesteps,
+                        horizon: config.rollout.horizon,
                         dir: out
                             .join(&bench.name)
                             .join(&method.name)
