@@ -61,6 +61,19 @@ fn a_bad_config_value_exits_with_an_error_naming_the_key_and_writes_nothing() {
 }
 
 #[test]
+fn a_ppo_run_without_lockstep_is_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = paper_config();
+    let (code, stderr) = huge(
+        &["run", config.to_str().unwrap(), "--set", "run.algorithm=ppo_dense"],
+        dir.path(),
+    );
+    assert_ne!(code, 0, "{stderr}");
+    assert!(stderr.contains("ppo_dense") && stderr.contains("--lockstep"), "{stderr}");
+    assert!(!dir.path().join("runs").exists(), "nothing may be written");
+}
+
+#[test]
 fn an_unknown_key_in_a_config_file_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(paper_config())

@@ -3,7 +3,7 @@
 use huge_config::RunConfig;
 use huge_report::read_metrics;
 use huge_runtime::RunDir;
-use huge_supervisor::lockstep::Silent;
+use huge_supervisor::record::Silent;
 use huge_supervisor::run_lockstep;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;

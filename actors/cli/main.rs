@@ -1,12 +1,12 @@
 //! `huge`: the command line. Thin by design: parsing and output here, the work in the crates.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use huge_config::RunConfig;
 use huge_report::MetricsRow;
 use huge_runtime::run_dir::default_run_name;
 use huge_runtime::RunDir;
-use huge_supervisor::lockstep::Progress;
+use huge_supervisor::record::Progress;
 use huge_supervisor::run_lockstep;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
@@ -363,6 +363,12 @@ fn real_main() -> Result<()> {
         } => {
             let config_path = config;
             let config = RunConfig::load(&config_path, &overrides)?;
+            if config.run.algorithm.is_ppo() && !lockstep {
+                bail!(
+                    "run.algorithm = \"{}\": PPO has a loop of its own, in one process; add --lockstep",
+                    config.run.algorithm.name()
+                );
+            }
             let seed = seed.unwrap_or(config.seed);
             let algorithm = config.run.algorithm.name();
             let path = run_dir.unwrap_or_else(|| {
@@ -399,7 +405,11 @@ fn real_main() -> Result<()> {
                 return Ok(());
             }
             let mut progress = Bar::new(config.run.timesteps);
-            let outcome = run_lockstep(&config, seed, &run_dir, &stop, &mut progress)?;
+            let outcome = if config.run.algorithm.is_ppo() {
+                huge_supervisor::ppo::run_ppo(&config, seed, &run_dir, &stop, &mut progress)?
+            } else {
+                run_lockstep(&config, seed, &run_dir, &stop, &mut progress)?
+            };
             progress.bar.finish_and_clear();
             println!("{}", outcome.summary.render_text());
             println!("curve: {}", run_dir.curve_path().display());

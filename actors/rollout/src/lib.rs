@@ -323,6 +323,34 @@ impl RolloutWorker {
         }
     }
 
+    /// [`evaluate`](Self::evaluate) with the actions of `script(obs, goal, action)`: how the
+    /// baselines with a policy of their own (PPO) are evaluated, the same way.
+    pub fn evaluate_scripted(
+        &mut self,
+        paper_episodes: usize,
+        robust_episodes: usize,
+        mut script: impl FnMut(&[f32], &[f32], &mut [f32]),
+    ) -> Evaluation {
+        let mut score = |w: &mut Self, start: EvalStart, episodes: usize| {
+            let (mut success, mut distance) = (0.0f64, 0.0f64);
+            for _ in 0..episodes {
+                let t = w.eval_episode_scripted(start, &mut script);
+                let s = w.score(&t);
+                success += s.success;
+                distance += s.distance;
+            }
+            let n = episodes.max(1) as f64;
+            EpisodeScore {
+                success: success / n,
+                distance: distance / n,
+            }
+        };
+        Evaluation {
+            paper: score(self, EvalStart::Task, paper_episodes),
+            robust: score(self, EvalStart::Drawn, robust_episodes),
+        }
+    }
+
     /// Mean success and mean oracle distance of `episodes` evaluation episodes.
     pub fn score_episodes(
         &mut self,

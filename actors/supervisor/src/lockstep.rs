@@ -19,13 +19,14 @@ use huge_config::{RunConfig, Schedule, TimestepAccounting};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
 use huge_learn::policy::ActionKind;
 use huge_learner::Learner;
-use huge_report::{plot_learning_curve, solved_now, MetricsRow, MetricsWriter, Summary};
+use crate::record::{Progress, Recorder};
+use huge_report::{MetricsRow, Summary};
 use huge_rollout::process::evaluate_keeping_solved;
 use huge_rollout::RolloutWorker;
 use huge_runtime::{role_seed, RunDir, SeedRole};
 use huge_selector::SelectorActor;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+
 
 /// What a finished (or interrupted) lockstep run reports.
 #[derive(Debug)]
@@ -36,18 +37,6 @@ pub struct LockstepOutcome {
     pub interrupted: bool,
 }
 
-/// Called after every evaluation (the CLI draws its progress bar from it).
-pub trait Progress {
-    fn on_eval(&mut self, row: &MetricsRow, budget: u64);
-    fn on_episode(&mut self, _timesteps: u64, _episodes: u64) {}
-}
-
-/// No progress output (tests).
-pub struct Silent;
-impl Progress for Silent {
-    fn on_eval(&mut self, _: &MetricsRow, _: u64) {}
-}
-
 pub fn run_lockstep(
     config: &RunConfig,
     seed: u64,
@@ -55,7 +44,6 @@ pub fn run_lockstep(
     stop: &AtomicBool,
     progress: &mut dyn Progress,
 ) -> Result<LockstepOutcome> {
-    let started = Instant::now();
     let mut config = config.clone();
     config.seed = seed;
     std::fs::write(run_dir.config_path(), config.to_toml())
@@ -96,48 +84,23 @@ pub fn run_lockstep(
     rollout.on_snapshot(&selector.snapshot())?;
     drop(torch_seeded);
 
-    let mut metrics = MetricsWriter::create(&run_dir.path)?;
-    let mut rows = Vec::new();
     let schedule = Schedule::of(&config);
     let (budget, horizon, uses_selector) = (
         config.run.timesteps,
         config.rollout.horizon,
         schedule.label_every.is_some(),
     );
+    let mut recorder = Recorder::new(run_dir, budget, config.run.success_threshold)?;
     // `timesteps` counts real env steps; `charged` is what the budget sees (see TimestepAccounting).
     let (mut timesteps, mut episodes, mut charged) = (0u64, 0u64, 0u64);
     let mut evaluate = |rollout: &mut RolloutWorker,
                         progress: &mut dyn Progress,
-                        timesteps: u64,
-                        episodes: u64,
-                        labels: u64|
+                        counts: (u64, u64, u64)|
      -> Result<bool> {
         let evaluation = evaluate_keeping_solved(rollout, &config, run_dir)?;
-        let row = MetricsRow {
-            timesteps,
-            episodes,
-            labels,
-            eval_success: evaluation.paper.success as f32,
-            eval_distance: evaluation.paper.distance as f32,
-            robust_success: evaluation.robust.success as f32,
-            robust_distance: evaluation.robust.distance as f32,
-            wall_s: started.elapsed().as_secs_f64(),
-        };
-        metrics.append(&row)?;
-        rows.push(row);
-        progress.on_eval(&row, budget);
-        tracing::info!(
-            timesteps,
-            episodes,
-            labels,
-            success = row.eval_success,
-            distance = row.eval_distance,
-            robust_success = row.robust_success,
-            "eval"
-        );
-        Ok(solved_now(&rows, config.run.success_threshold))
+        recorder.record(&evaluation, counts, progress)
     };
-    evaluate(&mut rollout, progress, 0, 0, 0)?;
+    evaluate(&mut rollout, progress, (0, 0, 0))?;
 
     let mut interrupted = false;
     let mut last_eval_episode = 0;
@@ -184,9 +147,7 @@ pub fn run_lockstep(
             let solved = evaluate(
                 &mut rollout,
                 progress,
-                timesteps,
-                episodes,
-                selector.counts.answered(),
+                (timesteps, episodes, selector.counts.answered()),
             )?;
             if config.run.stop_on_success && solved {
                 break;
@@ -200,25 +161,13 @@ pub fn run_lockstep(
         evaluate(
             &mut rollout,
             progress,
-            timesteps,
-            episodes,
-            selector.counts.answered(),
+            (timesteps, episodes, selector.counts.answered()),
         )?;
     }
     save_checkpoints(run_dir, &learner, &selector, uses_selector)?;
 
-    let algorithm = config.run.algorithm.name();
-    let summary = Summary::from_rows(
-        &run_dir.name,
-        spec.name,
-        &algorithm,
-        seed,
-        &rows,
-        config.run.success_threshold,
-    );
-    summary.write(&run_dir.path)?;
-    let title = format!("{} on {} (seed {seed})", algorithm, spec.name);
-    plot_learning_curve(&rows, &title, &run_dir.curve_path())?;
+    let (summary, rows) =
+        recorder.finish(run_dir, spec.name, config.run.algorithm.name(), seed)?;
     Ok(LockstepOutcome {
         summary,
         rows,

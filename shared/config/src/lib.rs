@@ -56,6 +56,51 @@ pub struct RunConfig {
     /// The multi-process pipeline (ignored by `--lockstep`).
     #[serde(default)]
     pub pipeline: PipelineConfig,
+    /// PPO's hyperparameters (`run.algorithm = "ppo_sparse"` or `"ppo_dense"` only).
+    #[serde(default)]
+    pub ppo: PpoConfig,
+}
+
+/// PPO's hyperparameters; the defaults are CleanRL's `ppo.py` (classic control), with this
+/// project's MLPs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Hidden widths of the actor and of the critic (each its own MLP).
+    pub hidden: Vec<i64>,
+    pub fourier: bool,
+    pub learning_rate: f64,
+    /// Transitions collected between updates.
+    pub steps_per_update: usize,
+    pub epochs: usize,
+    pub minibatches: usize,
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    /// The surrogate's clip range: the ratio of new to old action probability counts only
+    /// within `[1 - clip, 1 + clip]` where leaving it would raise the objective.
+    pub clip: f64,
+    pub entropy_coef: f64,
+    pub value_coef: f64,
+    pub max_grad_norm: f64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            hidden: vec![64, 64],
+            fourier: false,
+            learning_rate: 3e-4,
+            steps_per_update: 2048,
+            epochs: 10,
+            minibatches: 32,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip: 0.2,
+            entropy_coef: 0.0,
+            value_coef: 0.5,
+            max_grad_norm: 0.5,
+        }
+    }
 }
 
 /// Which benchmark, and its parameters (the paper's when left out).
@@ -140,6 +185,10 @@ pub enum Algorithm {
     Gcsl,
     /// The true oracle distance picks frontier goals (the upper bound).
     Oracle,
+    /// PPO toward the task's goal, reward 1 on success (the episode then ends), else 0.
+    PpoSparse,
+    /// PPO toward the task's goal, reward minus the oracle distance after each step.
+    PpoDense,
 }
 
 impl Algorithm {
@@ -149,7 +198,14 @@ impl Algorithm {
             Algorithm::Huge => "huge",
             Algorithm::Gcsl => "gcsl",
             Algorithm::Oracle => "oracle",
+            Algorithm::PpoSparse => "ppo_sparse",
+            Algorithm::PpoDense => "ppo_dense",
         }
+    }
+
+    /// PPO: a policy-gradient baseline with its own loop (`[ppo]`), not HUGE's.
+    pub fn is_ppo(self) -> bool {
+        matches!(self, Algorithm::PpoSparse | Algorithm::PpoDense)
     }
 }
 

@@ -149,7 +149,36 @@ impl RunConfig {
         self.validate_selector()?;
         self.validate_labels()?;
         self.validate_eval_and_runtime()?;
+        self.validate_ppo()?;
         self.validate_pipeline()
+    }
+
+    fn validate_ppo(&self) -> Checked {
+        let p = &self.ppo;
+        widths("ppo.hidden", &p.hidden)?;
+        learning_rate("ppo.learning_rate", p.learning_rate)?;
+        count(
+            "ppo.steps_per_update",
+            p.steps_per_update,
+            1,
+            Some((MAX_BATCH_SIZE * 16, "the rollout buffer is allocated up front")),
+        )?;
+        count("ppo.epochs", p.epochs, 1, Some((1_000, "passes over one rollout")))?;
+        if p.minibatches == 0 || p.minibatches > p.steps_per_update {
+            return refuse(
+                "ppo.minibatches",
+                format!(
+                    "expected a value >= 1 and <= ppo.steps_per_update ({}), got {}",
+                    p.steps_per_update, p.minibatches
+                ),
+            );
+        }
+        probability("ppo.gamma", p.gamma)?;
+        probability("ppo.gae_lambda", p.gae_lambda)?;
+        real("ppo.clip", p.clip, Low::Above(0.0), Some((1.0, "a ratio range")))?;
+        real("ppo.entropy_coef", p.entropy_coef, Low::AtLeast(0.0), None)?;
+        real("ppo.value_coef", p.value_coef, Low::AtLeast(0.0), None)?;
+        real("ppo.max_grad_norm", p.max_grad_norm, Low::Above(0.0), None)
     }
 
     fn validate_run(&self) -> Checked {

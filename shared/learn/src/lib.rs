@@ -5,6 +5,7 @@
 //!   a tanh-Gaussian (or a mixture of them) for box actions.
 //! - [`selector`]: the goal selector f(s, g), trained from pairwise comparisons (Bradley-Terry).
 //! - [`gcsl`]: the replay buffer and the hindsight-relabelled supervised policy update.
+//! - [`ppo`]: PPO, the model-free baseline (actor-critic, GAE, clipped surrogate).
 //! - [`weights`]: flat f32 snapshots (what travels between actors) and safetensors checkpoints.
 //! - [`replay_file`]: the replay buffer on disk, for a restarted learner.
 //!
@@ -13,6 +14,7 @@
 pub mod gcsl;
 pub mod net;
 pub mod policy;
+pub mod ppo;
 pub mod replay_file;
 pub mod selector;
 pub mod weights;
