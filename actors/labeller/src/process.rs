@@ -34,7 +34,9 @@ pub fn run(
     while !rt.should_stop() && !enough(rt) {
         waiter.wait(&[&queries as &dyn WakeSource], rt.until_next_beat())?;
         while let Some(query) = queries.receive()? {
-            labels.publish(&labeller.answer(&query))?;
+            labels.publish_with_heartbeat(&labeller.answer(&query), &mut || {
+                rt.beat_while_blocked()
+            })?;
             rt.status.labels += 1;
             if enough(rt) {
                 break;

@@ -127,12 +127,13 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
                 rt.status.eval_distance = Some(score.distance);
                 // The counters first: the supervisor reads them when the record arrives.
                 rt.beat_now()?;
-                evals.publish(&EvalRecord {
+                let record = EvalRecord {
                     evaluation: rt.status.evals,
                     episodes: worker.episodes * workers,
                     success: score.success,
                     distance: score.distance,
-                })?;
+                };
+                evals.publish_with_heartbeat(&record, &mut || rt.beat_while_blocked())?;
                 tracing::info!(
                     episodes = worker.episodes,
                     success = score.success,
@@ -172,7 +173,8 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         rt.status.waiting_for_learner = 0;
         stall = None;
         let t = worker.explore_episode();
-        trajectories.publish(&t)?;
+        // A consumer with a full queue makes this wait: the heartbeat goes on meanwhile.
+        trajectories.publish_with_heartbeat(&t, &mut || rt.beat_while_blocked())?;
         rt.status.env_steps += t.len() as u64;
         rt.status.episodes += 1;
         let (pv, sv) = worker.versions();

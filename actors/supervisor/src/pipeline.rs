@@ -91,9 +91,11 @@ pub fn run_pipeline(
     let mut cleanup_due = false;
     let p = &config.pipeline;
     let tick = Duration::from_millis(100);
+    let hung_after = Duration::from_secs_f64(p.hung_after_s);
     'supervise: loop {
         waiter.wait(&[&evals as &dyn WakeSource], tick)?;
         let statuses = read_actor_statuses(run_dir);
+        let now = Instant::now();
         for child in children.iter_mut() {
             // A dead actor's ports count as connected until cleaned up (publishers would wait
             // on its full queue): clean up as soon as it is reaped.
@@ -101,11 +103,11 @@ pub fn run_pipeline(
                 cleanup_due = true;
             }
             if child.state == ActorState::Running
-                && is_hung(child, statuses.get(&child.spec.name), p.hung_after_s)
+                && child.is_hung(statuses.get(&child.spec.name), hung_after, now)
             {
                 tracing::warn!(
                     actor = child.spec.name,
-                    "no heartbeat for {} s: killing it as hung",
+                    "no heartbeat for {} s (or none since its start): killing it as hung",
                     p.hung_after_s
                 );
                 child.kill_as_hung();
@@ -220,16 +222,6 @@ impl Totals {
                 .map_or(0, |s| s.labels),
             charged,
         }
-    }
-}
-
-/// Hung: running, and its last heartbeat (or its start, before the first one) is too old.
-fn is_hung(child: &SupervisedChild, status: Option<&ActorStatus>, hung_after_s: f64) -> bool {
-    let Some(pid) = child.pid() else { return false };
-    match status {
-        Some(s) if s.header.pid == pid => now_unix() - s.header.heartbeat_unix > hung_after_s,
-        // No heartbeat from this incarnation yet: give it the start-up allowance.
-        _ => false,
     }
 }
 

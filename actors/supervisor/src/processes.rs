@@ -7,6 +7,7 @@
 //! (`huge_runtime::exit_with_parent`), so even a `kill -9` of the supervisor leaves no orphan behind.
 
 use huge_config::{RestartPolicy, RestartWhen};
+use huge_runtime::ActorStatus;
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -35,9 +36,47 @@ pub enum ActorState {
     Failed,
 }
 
+/// When a process last showed a sign of life, on the supervisor's monotonic clock: a new
+/// heartbeat count in its status file, or, before its first one, its start (so a process
+/// that never beats is hung after the same time: its start-up deadline). Wall-clock times,
+/// the file's or the ones it carries, can be stepped and are not compared.
+#[derive(Clone, Copy, Debug)]
+pub struct Liveness {
+    pid: u32,
+    last_sign: Instant,
+    beats: Option<u64>,
+}
+
+impl Liveness {
+    pub fn started(pid: u32, at: Instant) -> Liveness {
+        Liveness {
+            pid,
+            last_sign: at,
+            beats: None,
+        }
+    }
+
+    /// Takes note of the process's latest status file, read at `now` (a status of another
+    /// process, the earlier incarnation's, is no sign of this one's life).
+    pub fn observe(&mut self, status: Option<&ActorStatus>, now: Instant) {
+        let Some(header) = status.map(|s| &s.header).filter(|h| h.pid == self.pid) else {
+            return;
+        };
+        if self.beats != Some(header.beats) {
+            self.beats = Some(header.beats);
+            self.last_sign = now;
+        }
+    }
+
+    pub fn silent_for(&self, now: Instant) -> Duration {
+        now.saturating_duration_since(self.last_sign)
+    }
+}
+
 pub struct SupervisedChild {
     pub spec: ActorSpec,
     child: Option<Child>,
+    liveness: Option<Liveness>,
     pub state: ActorState,
     pub restarts: u32,
     recent_failures: VecDeque<Instant>,
@@ -50,6 +89,7 @@ impl SupervisedChild {
         let mut s = SupervisedChild {
             spec,
             child: None,
+            liveness: None,
             state: ActorState::Running,
             restarts: 0,
             recent_failures: VecDeque::new(),
@@ -74,6 +114,7 @@ impl SupervisedChild {
             .stdout(log.try_clone()?)
             .stderr(log)
             .spawn()?;
+        self.liveness = Some(Liveness::started(child.id(), Instant::now()));
         self.child = Some(child);
         self.state = ActorState::Running;
         Ok(())
@@ -81,6 +122,21 @@ impl SupervisedChild {
 
     pub fn pid(&self) -> Option<u32> {
         self.child.as_ref().map(|c| c.id())
+    }
+
+    /// Hung: running, and silent (no new heartbeat, or none since its start) for longer than
+    /// `hung_after`. `status`: its latest status file.
+    pub fn is_hung(
+        &mut self,
+        status: Option<&ActorStatus>,
+        hung_after: Duration,
+        now: Instant,
+    ) -> bool {
+        let (Some(liveness), true) = (self.liveness.as_mut(), self.child.is_some()) else {
+            return false;
+        };
+        liveness.observe(status, now);
+        liveness.silent_for(now) > hung_after
     }
 
     /// Reaps the child if it ended, applies the restart policy, restarts after the back-off.
@@ -197,5 +253,57 @@ fn signal_group(pid: u32, signal: i32) {
     // SAFETY: kill(2) with a negative pid signals that process group; no memory is touched.
     unsafe {
         libc::kill(-(pid as i32), signal);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use huge_runtime::status::{Header, RoleStatus};
+    use huge_runtime::LabellerStatus;
+
+    fn status(pid: u32, beats: u64, heartbeat_unix: f64) -> ActorStatus {
+        ActorStatus {
+            header: Header {
+                name: "labeller".into(),
+                pid,
+                heartbeat_unix,
+                beats,
+                ..Default::default()
+            },
+            role: RoleStatus::Labeller(LabellerStatus::default()),
+        }
+    }
+
+    #[test]
+    fn a_process_that_never_beats_is_hung_once_its_start_up_deadline_passes() {
+        // Regression: with no heartbeat yet, a new process had unlimited time.
+        let start = Instant::now();
+        let mut liveness = Liveness::started(7, start);
+        let later = start + Duration::from_secs(11);
+        // Only its predecessor's status file is there.
+        liveness.observe(Some(&status(6, 40, 0.0)), later);
+        assert_eq!(liveness.silent_for(later), Duration::from_secs(11));
+    }
+
+    #[test]
+    fn hang_detection_counts_new_heartbeats_on_the_supervisors_clock_not_wall_clock_times() {
+        // Regression: hangs were judged by `now_unix() - heartbeat_unix`, so a wall clock
+        // stepped forward (NTP, a resumed VM) made every actor hung at once, and one stepped
+        // back hid a real hang.
+        let start = Instant::now();
+        let mut liveness = Liveness::started(7, start);
+        let an_hour_ago = huge_runtime::status::now_unix() - 3600.0;
+        for second in 1..=30u64 {
+            let now = start + Duration::from_secs(second);
+            liveness.observe(Some(&status(7, second, an_hour_ago)), now);
+            assert_eq!(liveness.silent_for(now), Duration::ZERO);
+        }
+        // The same beat again, stamped "now" by a clock set back: no sign of life.
+        let beat_30 = start + Duration::from_secs(30);
+        let far_future = huge_runtime::status::now_unix() + 3600.0;
+        let now = beat_30 + Duration::from_secs(12);
+        liveness.observe(Some(&status(7, 30, far_future)), now);
+        assert_eq!(liveness.silent_for(now), Duration::from_secs(12));
     }
 }

@@ -84,6 +84,7 @@ pub mod wire;
 
 pub use cleanup::{cleanup_stale, leftover_files, process_alive, remove_run_files, CleanupReport};
 pub use error::IpcError;
+pub use port::{no_heartbeat, Heartbeat};
 pub use queries::{
     EvalPublisher, EvalSubscriber, LabelPublisher, LabelSubscriber, QueryPublisher, QuerySubscriber,
 };

@@ -185,6 +185,20 @@ pub(crate) struct Outbox<
     _events: EventService<ipc::Service>,
 }
 
+/// What a producer does while a send waits on a full queue: it beats (writes its heartbeat
+/// if one is due) and returns how long the send may wait before calling it again. A send
+/// made with [`no_heartbeat`] waits up to `max_block` in one go.
+pub type Heartbeat<'a> = &'a mut dyn FnMut() -> Duration;
+
+/// For a send whose caller has no heartbeat to keep (tests, the supervisor's own ports).
+pub fn no_heartbeat() -> Duration {
+    Duration::MAX
+}
+
+/// The shortest wait between two calls of a send's heartbeat, so that a heartbeat that is
+/// due at once does not turn the wait into a spin.
+const MIN_ATTEMPT: Duration = Duration::from_millis(1);
+
 /// The back-pressure handler iceoryx2 calls while a consumer's queue is full.
 pub(crate) type BackpressureHandler = Box<dyn Fn(&BackpressureInfo) -> BackpressureAction + Send>;
 
@@ -252,16 +266,22 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
     /// consumers than are registered is written and sent again, with the same sequence number
     /// (which the consumers that already have it drop), until all have it or `max_block`
     /// passes; for a refusing topic it fails at once.
+    ///
+    /// `heartbeat` is called before each attempt and says how long that attempt may wait on a
+    /// full queue; a blocked send is cut into such attempts (the same sample again, as above),
+    /// so that a producer waiting on back-pressure still beats and is not taken for hung.
     pub fn send(
         &self,
         mut write: impl FnMut(u64) -> Result<SampleMut<ipc::Service, P, H>, IpcError>,
+        heartbeat: Heartbeat<'_>,
     ) -> Result<(), IpcError> {
         let sequence = self.next_sequence.get();
         let started = Instant::now();
         let mut pause = Duration::from_micros(100);
         let mut waited = false;
         loop {
-            let budget = self.max_block.saturating_sub(started.elapsed());
+            let left = self.max_block.saturating_sub(started.elapsed());
+            let budget = left.min(heartbeat().max(MIN_ATTEMPT));
             let budget_ns = u64::try_from(budget.as_nanos()).unwrap_or(u64::MAX);
             self.counters
                 .block_budget_ns
@@ -273,12 +293,11 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
             waited |=
                 self.counters.full_queue_encounters.load(Ordering::Relaxed) != encounters_before;
             let missed_someone = matches!(result, Ok(n) if n < registered);
+            let may_wait_more =
+                self.delivery == Delivery::BlockPublisher && started.elapsed() < self.max_block;
             let outcome = match result {
                 Ok(_) if !missed_someone || self.delivery == Delivery::NewestWins => Ok(()),
-                Ok(_)
-                    if self.delivery == Delivery::BlockPublisher
-                        && started.elapsed() < self.max_block =>
-                {
+                Ok(_) if may_wait_more => {
                     // Wake the late consumer so that it connects, then try again.
                     self.wake_consumers()?;
                     waited = true;
@@ -286,6 +305,8 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
                     pause = (pause * 2).min(Duration::from_millis(10));
                     continue;
                 }
+                // This attempt's share of the wait is over, not the send's.
+                Err(SendError::UnableToDeliver) if may_wait_more => continue,
                 Ok(_) | Err(SendError::UnableToDeliver) => Err(match self.delivery {
                     Delivery::BlockPublisher => IpcError::DeliveryTimedOut {
                         topic: self.topic.full.clone(),

@@ -19,7 +19,9 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 
 use crate::error::IpcError;
-use crate::port::{configure, open_error, protocol_attribute, Inbox, Outbox, TopicName};
+use crate::port::{
+    configure, no_heartbeat, open_error, protocol_attribute, Heartbeat, Inbox, Outbox, TopicName,
+};
 use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
 use crate::waiter::{sealed, WakeSource};
 use crate::wire::{EvalMessage, LabelMessage, QueryMessage};
@@ -79,14 +81,18 @@ fn inbox<M: std::fmt::Debug + ZeroCopySend>(
 fn send<M: std::fmt::Debug + ZeroCopySend>(
     outbox: &Outbox<M, ()>,
     make: impl Fn(u64) -> M,
+    heartbeat: Heartbeat<'_>,
 ) -> Result<(), IpcError> {
-    outbox.send(|sequence| {
-        let sample = outbox
-            .publisher
-            .loan_uninit()
-            .map_err(|e| IpcError::transport(&outbox.topic.full, "loaning a sample", e))?;
-        Ok(sample.write_payload(make(sequence)))
-    })
+    outbox.send(
+        |sequence| {
+            let sample = outbox
+                .publisher
+                .loan_uninit()
+                .map_err(|e| IpcError::transport(&outbox.topic.full, "loaning a sample", e))?;
+            Ok(sample.write_payload(make(sequence)))
+        },
+        heartbeat,
+    )
 }
 
 /// A fixed message sent with a sequence number (labels, evaluation records), so that a
@@ -167,7 +173,7 @@ impl QueryPublisher {
     pub fn publish(&self, query: &Query) -> Result<(), IpcError> {
         let message = QueryMessage::encode(query, self.protocol_version)
             .map_err(|reason| IpcError::unsendable(&self.outbox.topic.full, reason))?;
-        send(&self.outbox, |_sequence| message)
+        send(&self.outbox, |_sequence| message, &mut no_heartbeat) // refused when full: never waits
     }
 
     pub fn consumers(&self) -> usize {
@@ -239,12 +245,22 @@ impl LabelPublisher {
 
     /// Sends `label`; waits while the selector trainer's queue (256) is full.
     pub fn publish(&self, label: &Label) -> Result<(), IpcError> {
+        self.publish_with_heartbeat(label, &mut no_heartbeat)
+    }
+
+    /// [`Self::publish`] for an actor: `heartbeat` keeps its heartbeat going while it waits.
+    pub fn publish_with_heartbeat(
+        &self,
+        label: &Label,
+        heartbeat: Heartbeat<'_>,
+    ) -> Result<(), IpcError> {
         let message = LabelMessage::encode(label, self.protocol_version, 0)
             .map_err(|reason| IpcError::unsendable(&self.outbox.topic.full, reason))?;
-        send(&self.outbox, |sequence| LabelMessage {
+        let with_sequence = |sequence| LabelMessage {
             sequence,
             ..message
-        })
+        };
+        send(&self.outbox, with_sequence, heartbeat)
     }
 
     pub fn consumers(&self) -> usize {
@@ -302,9 +318,17 @@ impl EvalPublisher {
 
     /// Sends `record`; waits while the supervisor's queue (64) is full.
     pub fn publish(&self, record: &EvalRecord) -> Result<(), IpcError> {
-        send(&self.outbox, |sequence| {
-            EvalMessage::encode(record, self.protocol_version, sequence)
-        })
+        self.publish_with_heartbeat(record, &mut no_heartbeat)
+    }
+
+    /// [`Self::publish`] for an actor: `heartbeat` keeps its heartbeat going while it waits.
+    pub fn publish_with_heartbeat(
+        &self,
+        record: &EvalRecord,
+        heartbeat: Heartbeat<'_>,
+    ) -> Result<(), IpcError> {
+        let encode = |sequence| EvalMessage::encode(record, self.protocol_version, sequence);
+        send(&self.outbox, encode, heartbeat)
     }
 
     pub fn consumers(&self) -> usize {

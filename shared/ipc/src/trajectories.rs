@@ -14,7 +14,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
 use crate::error::IpcError;
-use crate::port::{configure, open_error, protocol_attribute, Inbox, Outbox, TopicName};
+use crate::port::{
+    configure, no_heartbeat, open_error, protocol_attribute, Heartbeat, Inbox, Outbox, TopicName,
+};
 use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
 use crate::waiter::{sealed, WakeSource};
 use crate::wire::{TrajectoryHeader, TrajectoryLayout};
@@ -74,7 +76,17 @@ impl TrajectoryPublisher {
     /// (see the module documentation). A trajectory published while no consumer is connected
     /// reaches nobody: start consumers first, or wait until [`Self::consumers`] is non-zero.
     pub fn publish(&self, t: &Trajectory) -> Result<(), IpcError> {
-        self.publish_claiming_protocol(t, self.protocol_version)
+        self.publish_with_heartbeat(t, &mut no_heartbeat)
+    }
+
+    /// [`Self::publish`] for an actor: `heartbeat` keeps its heartbeat going while a full
+    /// queue makes it wait (see [`Heartbeat`]).
+    pub fn publish_with_heartbeat(
+        &self,
+        t: &Trajectory,
+        heartbeat: Heartbeat<'_>,
+    ) -> Result<(), IpcError> {
+        self.send(t, self.protocol_version, heartbeat)
     }
 
     /// Publishes with `protocol_version` in the header. Only for tests of version mismatches.
@@ -84,6 +96,15 @@ impl TrajectoryPublisher {
         t: &Trajectory,
         protocol_version: u32,
     ) -> Result<(), IpcError> {
+        self.send(t, protocol_version, &mut no_heartbeat)
+    }
+
+    fn send(
+        &self,
+        t: &Trajectory,
+        protocol_version: u32,
+        heartbeat: Heartbeat<'_>,
+    ) -> Result<(), IpcError> {
         let topic = &self.outbox.topic.full;
         let header = TrajectoryHeader::describe(t, protocol_version)
             .map_err(|reason| IpcError::unsendable(topic, reason))?;
@@ -92,22 +113,25 @@ impl TrajectoryPublisher {
             .payload_len()
             .ok_or_else(|| IpcError::unsendable(topic, "payload size overflows"))?;
         let publisher = &self.outbox.publisher;
-        self.outbox.send(|sequence| {
-            let mut sample = publisher
-                .loan_slice_uninit(floats)
-                .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
-            *sample.user_header_mut() = TrajectoryHeader { sequence, ..header };
-            let payload = sample.payload_mut();
-            let (goal, rest) = payload.split_at_mut(layout.states_start());
-            let (states, actions) =
-                rest.split_at_mut(layout.actions_start() - layout.states_start());
-            write_floats(goal, &t.commanded_goal);
-            write_floats(states, &t.states);
-            write_floats(actions, &t.actions);
-            // SAFETY: `describe` checked that goal, states and actions have exactly the lengths
-            // of the three parts, which together are the whole payload: every float is written.
-            Ok(unsafe { sample.assume_init() })
-        })
+        self.outbox.send(
+            |sequence| {
+                let mut sample = publisher
+                    .loan_slice_uninit(floats)
+                    .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
+                *sample.user_header_mut() = TrajectoryHeader { sequence, ..header };
+                let payload = sample.payload_mut();
+                let (goal, rest) = payload.split_at_mut(layout.states_start());
+                let (states, actions) =
+                    rest.split_at_mut(layout.actions_start() - layout.states_start());
+                write_floats(goal, &t.commanded_goal);
+                write_floats(states, &t.states);
+                write_floats(actions, &t.actions);
+                // SAFETY: `describe` checked that goal, states and actions have exactly the lengths
+                // of the three parts, which together are the whole payload: every float is written.
+                Ok(unsafe { sample.assume_init() })
+            },
+            heartbeat,
+        )
     }
 
     /// Consumers connected right now, in any process of the run.

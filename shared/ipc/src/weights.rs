@@ -21,7 +21,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
 use crate::error::IpcError;
-use crate::port::{configure, open_error, protocol_attribute, Inbox, Outbox, TopicName};
+use crate::port::{
+    configure, no_heartbeat, open_error, protocol_attribute, Inbox, Outbox, TopicName,
+};
 use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
 use crate::waiter::{sealed, WakeSource};
 use crate::wire::{model_from_u8, WeightSnapshotHeader};
@@ -116,17 +118,20 @@ impl WeightPublisher {
         };
         self.refresh_known_subscribers();
         let publisher = &self.outbox.publisher;
-        self.outbox.send(|_sequence| {
-            let mut sample = publisher
-                .loan_slice_uninit(weights.len())
-                .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
-            *sample.user_header_mut() = header;
-            for (d, s) in sample.payload_mut().iter_mut().zip(weights) {
-                *d = MaybeUninit::new(*s);
-            }
-            // SAFETY: the payload has exactly `weights.len()` floats and each was written above.
-            Ok(unsafe { sample.assume_init() })
-        })
+        self.outbox.send(
+            |_sequence| {
+                let mut sample = publisher
+                    .loan_slice_uninit(weights.len())
+                    .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
+                *sample.user_header_mut() = header;
+                for (d, s) in sample.payload_mut().iter_mut().zip(weights) {
+                    *d = MaybeUninit::new(*s);
+                }
+                // SAFETY: the payload has exactly `weights.len()` floats and each was written above.
+                Ok(unsafe { sample.assume_init() })
+            },
+            &mut no_heartbeat,
+        ) // newest wins: never waits
     }
 
     /// Hands the latest snapshot to subscribers that joined since the last publish or offer,

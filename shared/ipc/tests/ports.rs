@@ -130,6 +130,70 @@ fn a_blocked_publisher_gives_up_after_max_block_and_counts_it() {
 }
 
 #[test]
+fn a_producer_waiting_on_a_full_queue_keeps_its_heartbeat() {
+    // Regression: a producer blocked on a full queue sent no heartbeat for up to `max_block`
+    // (30 s) and the supervisor killed it as hung at 10 s.
+    let run = run_for("beat");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "rollout-0")
+        .unwrap()
+        .with_max_block(Duration::from_secs(5));
+    let publisher = node.trajectory_publisher(64).unwrap();
+    let (ready, subscribed) = std::sync::mpsc::channel();
+    let (go, release) = std::sync::mpsc::channel::<()>();
+    // A consumer that stops reading (its own node: ports stay on their thread), then reads all.
+    let consumer = std::thread::spawn({
+        let run = run.clone();
+        move || {
+            let node = RunNode::join(&run, "learner").unwrap();
+            let subscriber = node.trajectory_subscriber().unwrap();
+            ready.send(()).unwrap();
+            release.recv().unwrap();
+            let mut episodes = Vec::new();
+            let deadline = Instant::now() + Duration::from_secs(5);
+            while episodes.len() < 17 && Instant::now() < deadline {
+                match subscriber.receive().unwrap() {
+                    Some(t) => episodes.push(t.episode()),
+                    None => std::thread::sleep(Duration::from_millis(1)),
+                }
+            }
+            episodes
+        }
+    });
+    subscribed.recv().unwrap();
+    for episode in 0..16 {
+        publisher.publish(&small_trajectory(episode)).unwrap();
+    }
+    let beat_every = Duration::from_millis(50);
+    let mut beats = Vec::new();
+    let started = Instant::now();
+    let mut release_at_sixth_beat = Some(go);
+    publisher
+        .publish_with_heartbeat(&small_trajectory(16), &mut || {
+            beats.push(Instant::now());
+            if beats.len() == 6 {
+                // The consumer reads again after the producer has waited a while.
+                release_at_sixth_beat.take().unwrap().send(()).unwrap();
+            }
+            beat_every
+        })
+        .unwrap();
+    let waited = started.elapsed();
+    let gaps: Vec<Duration> = beats.windows(2).map(|w| w[1] - w[0]).collect();
+    eprintln!("waited {waited:?}, {} beats, gaps {gaps:?}", beats.len());
+    assert!(beats.len() >= 6, "{} beats in {waited:?}", beats.len());
+    let longest = gaps.iter().max().copied().unwrap_or_default();
+    assert!(
+        longest < beat_every * 4,
+        "the producer went {longest:?} without a heartbeat while it waited"
+    );
+    // Delivered once, in order, though it was sent once per beat.
+    assert_eq!(consumer.join().unwrap(), (0..17).collect::<Vec<_>>());
+    let stats = publisher.stats();
+    assert_eq!((stats.sent, stats.waited, stats.undelivered), (17, 1, 0));
+}
+
+#[test]
 fn queries_beyond_sixty_four_unanswered_are_refused_at_once_and_labels_come_back() {
     let run = run_for("queries");
     let _guard = RunGuard(run.clone());

@@ -98,6 +98,16 @@ impl<S: Role> ActorRuntime<S> {
         self.beat_now()
     }
 
+    /// The [`huge_ipc::Heartbeat`] of a send blocked on a full queue: beats if one is due and
+    /// says how long the send may wait before the next. A heartbeat that cannot be written is
+    /// logged, not raised: the loop's own next `beat` meets the same error and ends the actor.
+    pub fn beat_while_blocked(&mut self) -> Duration {
+        if let Err(e) = self.beat() {
+            tracing::warn!("writing a heartbeat while blocked on a full queue: {e:#}");
+        }
+        self.until_next_beat()
+    }
+
     pub fn beat_now(&mut self) -> Result<()> {
         self.writer.write(&self.status)?;
         self.last_beat = Some(Instant::now());

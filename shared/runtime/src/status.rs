@@ -24,8 +24,12 @@ use crate::RunDir;
 pub struct Header {
     pub name: String,
     pub pid: u32,
-    /// Seconds since the Unix epoch of this write.
+    /// Seconds since the Unix epoch of this write (for people and rates; the supervisor
+    /// judges hangs by `beats` on its own monotonic clock, not by this wall-clock time).
     pub heartbeat_unix: f64,
+    /// Heartbeats this process has written, this one included: a new value is a sign of life.
+    #[serde(default)]
+    pub beats: u64,
     pub started_unix: f64,
     /// 0 for the first process of this actor, +1 per restart.
     pub incarnation: u64,
@@ -274,6 +278,7 @@ impl StatusWriter {
                 name: name.to_owned(),
                 pid: std::process::id(),
                 heartbeat_unix: now_unix(),
+                beats: 0,
                 started_unix: now_unix(),
                 incarnation,
                 memory: None,
@@ -283,6 +288,7 @@ impl StatusWriter {
 
     pub fn write<S: Role>(&mut self, status: &S) -> Result<()> {
         self.header.heartbeat_unix = now_unix();
+        self.header.beats += 1;
         self.header.memory = own_memory();
         write_json_atomic(
             &self.path,
