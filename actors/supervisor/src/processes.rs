@@ -4,7 +4,8 @@
 //! so that a stop reaches everything it started. Stopping escalates: the stop file (a polite
 //! request every actor checks at each heartbeat), then SIGTERM after `grace`, then SIGKILL
 //! after another `grace`. Actors ask the kernel to send them SIGTERM when the supervisor dies
-//! (`huge_runtime::exit_with_parent`), so even a `kill -9` of the supervisor leaves no orphan behind.
+//! (`huge_runtime::exit_with_parent`) and to exit within `huge_runtime::actor::ORPHAN_GRACE`
+//! of it, so even a `kill -9` of the supervisor leaves no orphan behind.
 
 use huge_config::{RestartPolicy, RestartWhen};
 use huge_runtime::ActorStatus;

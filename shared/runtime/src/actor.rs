@@ -30,19 +30,26 @@ impl<S: Role> ActorRuntime<S> {
     /// SIGTERM into a stop request.
     pub fn start(run: &RunDir, name: &str, parent_pid: u32, heartbeat_s: f64) -> Result<Self> {
         exit_with_parent(parent_pid);
-        Self::new(run, name, heartbeat_s, false)
+        Self::new(run, name, heartbeat_s, Some(parent_pid))
     }
 
     /// For a process a person started (an attached labeller): it leaves on Ctrl-C, when the
     /// job writes its stop file, or when the job's supervisor is gone.
     pub fn attach(run: &RunDir, name: &str, heartbeat_s: f64) -> Result<Self> {
-        Self::new(run, name, heartbeat_s, true)
+        Self::new(run, name, heartbeat_s, None)
     }
 
-    fn new(run: &RunDir, name: &str, heartbeat_s: f64, attached: bool) -> Result<Self> {
+    /// `supervisor`: the pid of the supervisor that started this process (None: attached).
+    fn new(run: &RunDir, name: &str, heartbeat_s: f64, supervisor: Option<u32>) -> Result<Self> {
         let terminate = Arc::new(AtomicBool::new(false));
         let flag = terminate.clone();
-        ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))?;
+        // ctrlc runs this on its own thread, not in the signal handler: it may sleep.
+        ctrlc::set_handler(move || {
+            flag.store(true, Ordering::Relaxed);
+            if supervisor.is_some_and(|pid| std::os::unix::process::parent_id() != pid) {
+                exit_after_orphan_grace();
+            }
+        })?;
         // Read before the first heartbeat overwrites it.
         let before: Option<ActorStatus> = read_json(&run.status_path(name)).ok();
         let incarnation = before.as_ref().map_or(0, |s| s.header.incarnation + 1);
@@ -56,7 +63,7 @@ impl<S: Role> ActorRuntime<S> {
             last_beat: None,
             terminate,
             stop_requested: false,
-            attached,
+            attached: supervisor.is_none(),
         };
         rt.beat_now()?;
         Ok(rt)
@@ -117,9 +124,26 @@ impl<S: Role> ActorRuntime<S> {
     }
 }
 
+/// How long an actor whose supervisor died may take to stop cleanly before it exits anyway:
+/// with nobody left to escalate, a graceful stop (the end of an episode, a chunk of updates,
+/// a checkpoint) could otherwise take many seconds on a loaded machine. Its files are written
+/// atomically, so an exit in the middle of one leaves the previous one whole.
+pub const ORPHAN_GRACE: Duration = Duration::from_millis(1000);
+
+/// Exit status of an actor that left because its supervisor was gone.
+const ORPHANED: i32 = 3;
+
+fn exit_after_orphan_grace() {
+    std::thread::sleep(ORPHAN_GRACE);
+    eprintln!("the supervisor is gone and a clean stop took over {ORPHAN_GRACE:?}; exiting");
+    // SAFETY: _exit(2) ends the process at once, without running destructors or atexit
+    // handlers (libtorch's could block); the kernel releases its memory and files.
+    unsafe { libc::_exit(ORPHANED) }
+}
+
 /// The parent-death guard, called first thing in an actor: the kernel sends SIGTERM when
-/// the supervisor dies, and an actor whose supervisor already died (the race before prctl)
-/// exits at once.
+/// the supervisor dies (the actor then stops cleanly, within [`ORPHAN_GRACE`]), and an actor
+/// whose supervisor already died (the race before prctl) exits at once.
 pub fn exit_with_parent(parent_pid: u32) {
     // SAFETY: prctl(PR_SET_PDEATHSIG) only sets a flag of this process.
     unsafe {
@@ -127,6 +151,6 @@ pub fn exit_with_parent(parent_pid: u32) {
     }
     if std::os::unix::process::parent_id() != parent_pid {
         eprintln!("the supervisor (pid {parent_pid}) is gone; exiting");
-        std::process::exit(3);
+        std::process::exit(ORPHANED);
     }
 }
