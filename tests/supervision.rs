@@ -22,6 +22,25 @@ fn actor_pids(dir: &Path) -> Vec<(String, u32)> {
         .unwrap_or_default()
 }
 
+/// Waits until `victim` runs as a process other than `pid`, restarted, and has written its
+/// own status (its incarnation counts itself).
+fn wait_for_restart(run: &mut KillOnDrop, dir: &Path, victim: &str, pid: u32) {
+    wait_on_run(
+        run,
+        dir,
+        Duration::from_secs(30),
+        &format!("{victim}'s restart"),
+        || {
+            let restarted = SupervisorStatus::read(&RunDir::at(dir)).is_ok_and(|s| {
+                s.actors
+                    .iter()
+                    .any(|a| a.name == victim && a.restarts >= 1 && a.pid != pid && a.pid != 0)
+            });
+            restarted && status(dir, victim).header.pid != pid
+        },
+    );
+}
+
 #[test]
 fn every_actor_is_gone_within_two_seconds_of_a_kill_9_of_its_supervisor() {
     // Regression: the parent-death signal started a graceful stop with no bound; a learner in
@@ -66,4 +85,35 @@ fn every_actor_is_gone_within_two_seconds_of_a_kill_9_of_its_supervisor() {
         took < Duration::from_secs(2),
         "the actors took {took:?} to go"
     );
+}
+
+#[test]
+fn an_actor_restarted_after_the_binary_was_replaced_runs_the_binary_the_run_started_with() {
+    // Regression: restarts exec'd `current_exe()`, which names "huge (deleted)" once a
+    // rebuild has replaced the file: every restart failed and the run failed with it.
+    let (t, dir) = tempdir();
+    let program = t.path().join("huge");
+    std::fs::copy(env!("CARGO_BIN_EXE_huge"), &program).unwrap();
+    let mut run = start_run_of(
+        &program,
+        &dir,
+        &["run.timesteps=1000000", "run.stop_on_success=false"],
+    );
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "all actors",
+        || read_actor_statuses(&RunDir::at(&dir)).len() >= 4,
+    );
+    // What `cargo build` does to a binary: a new file in the old one's place.
+    std::fs::remove_file(&program).unwrap();
+    std::fs::write(&program, "#!/bin/sh\nexit 1\n").unwrap();
+    let pid = status(&dir, "labeller").header.pid;
+    kill9(pid);
+    wait_for_restart(&mut run, &dir, "labeller", pid);
+    assert_eq!(status(&dir, "labeller").header.incarnation, 1);
+    interrupt(run.id());
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
+    assert!(ok, "{out}");
 }

@@ -75,6 +75,11 @@ impl Drop for KillOnDrop {
 }
 
 pub fn start_run(dir: &Path, extra: &[&str]) -> KillOnDrop {
+    start_run_of(Path::new(env!("CARGO_BIN_EXE_huge")), dir, extra)
+}
+
+/// [`start_run`] with the `huge` binary at `program` (a copy the test may replace).
+pub fn start_run_of(program: &Path, dir: &Path, extra: &[&str]) -> KillOnDrop {
     let mut args = vec![
         "run".to_string(),
         CONFIG.into(),
@@ -88,7 +93,7 @@ pub fn start_run(dir: &Path, extra: &[&str]) -> KillOnDrop {
         args.push(o.to_string());
     }
     KillOnDrop::new(
-        Command::new(env!("CARGO_BIN_EXE_huge"))
+        Command::new(program)
             .args(&args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

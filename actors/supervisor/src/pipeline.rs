@@ -5,7 +5,7 @@
 //! run when the budget is spent, the task is solved (`run.stop_on_success`) or the user
 //! presses Ctrl-C.
 
-use crate::processes::{ActorSpec, ActorState, SupervisedChild};
+use crate::processes::{ActorProgram, ActorSpec, ActorState, SupervisedChild};
 use anyhow::{bail, Context, Result};
 use huge_config::{LabelSource, RunConfig, TimestepAccounting};
 use huge_ipc::{RunNode, Waiter, WakeSource};
@@ -14,6 +14,7 @@ use huge_runtime::status::{now_unix, read_actor_statuses};
 use huge_runtime::{ActorStatus, RunDir, SupervisedActor, SupervisorStatus};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 pub struct PipelineOutcome {
@@ -24,13 +25,18 @@ pub struct PipelineOutcome {
 }
 
 /// The actors a config asks for, in start order.
-pub fn actor_specs(config: &RunConfig, run_dir: &RunDir) -> Vec<ActorSpec> {
+pub fn actor_specs(
+    config: &RunConfig,
+    run_dir: &RunDir,
+    program: &Arc<ActorProgram>,
+) -> Vec<ActorSpec> {
     let parent = std::process::id().to_string();
     let p = &config.pipeline;
     let dir = run_dir.path.to_string_lossy().into_owned();
     let spec =
         |name: String, role: &str, index: usize, restart: &huge_config::RestartPolicy| ActorSpec {
             log: run_dir.log_path(&name),
+            program: Arc::clone(program),
             args: vec![
                 "actor".into(),
                 role.into(),
@@ -68,6 +74,8 @@ pub fn run_pipeline(
     stop: &AtomicBool,
 ) -> Result<PipelineOutcome> {
     let started = Instant::now();
+    // Opened first, before anything can replace the file (see ActorProgram).
+    let program = ActorProgram::this_process().context("opening the huge binary for the actors")?;
     std::fs::write(run_dir.config_path(), config.to_toml())
         .with_context(|| format!("writing {}", run_dir.config_path().display()))?;
     let _ = std::fs::remove_file(run_dir.stop_file());
@@ -80,7 +88,7 @@ pub fn run_pipeline(
     let waiter = Waiter::new()?;
 
     let mut children = Vec::new();
-    for spec in actor_specs(config, run_dir) {
+    for spec in actor_specs(config, run_dir, &program) {
         let name = spec.name.clone();
         children
             .push(SupervisedChild::start(spec).with_context(|| format!("starting actor {name}"))?);

@@ -1,7 +1,8 @@
 //! Child processes: start, watch, stop and restart the actors.
 //!
-//! Each actor is the `huge` binary itself (`huge actor <role> ...`) in its own process group,
-//! so that a stop reaches everything it started. Stopping escalates: the stop file (a polite
+//! Each actor is the `huge` binary itself (`huge actor <role> ...`, the file the supervisor
+//! was started from, held open: [`ActorProgram`]) in its own process group, so that a stop
+//! reaches everything it started. Stopping escalates: the stop file (a polite
 //! request every actor checks at each heartbeat), then SIGTERM after `grace`, then SIGKILL
 //! after another `grace`. Actors ask the kernel to send them SIGTERM when the supervisor dies
 //! (`huge_runtime::exit_with_parent`) and to exit within `huge_runtime::actor::ORPHAN_GRACE`
@@ -10,15 +11,50 @@
 use huge_config::{RestartPolicy, RestartWhen};
 use huge_runtime::ActorStatus;
 use std::collections::VecDeque;
+use std::ffi::OsString;
+use std::fs::File;
+use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+/// The program the actors run: the supervisor's own executable, held open since the
+/// supervisor started. A rebuild (`cargo build`) replaces the file under a running job and
+/// `current_exe()` then names a deleted file, so a restart execs the open file instead
+/// (`/proc/self/fd/N`): every incarnation runs the binary the run started with.
+#[derive(Debug)]
+pub struct ActorProgram {
+    executable: File,
+    /// What the actors see as their `argv[0]`: the path the supervisor was started from.
+    name: OsString,
+}
+
+impl ActorProgram {
+    /// This process's executable, opened now: call it when the supervisor starts.
+    pub fn this_process() -> std::io::Result<Arc<ActorProgram>> {
+        Ok(Arc::new(ActorProgram {
+            executable: File::open("/proc/self/exe")?,
+            name: std::env::current_exe()?.into_os_string(),
+        }))
+    }
+
+    fn command(&self) -> Command {
+        use std::os::unix::process::CommandExt;
+        // The child inherits the descriptor (close-on-exec closes it only once the exec has
+        // opened the file), so in the child this path is the same open file.
+        let mut command = Command::new(format!("/proc/self/fd/{}", self.executable.as_raw_fd()));
+        command.arg0(&self.name);
+        command
+    }
+}
 
 /// How to start one actor.
 #[derive(Clone, Debug)]
 pub struct ActorSpec {
     /// Unique within the run: `rollout-0`, `learner`, `selector`, `labeller`.
     pub name: String,
+    pub program: Arc<ActorProgram>,
     pub args: Vec<String>,
     pub restart: RestartPolicy,
     /// Where its stdout and stderr go (appended, so restarts keep the earlier log).
@@ -107,8 +143,10 @@ impl SupervisedChild {
             .create(true)
             .append(true)
             .open(&self.spec.log)?;
-        let exe = std::env::current_exe()?;
-        let child = Command::new(exe)
+        let child = self
+            .spec
+            .program
+            .command()
             .args(&self.spec.args)
             .process_group(0)
             .stdin(Stdio::null())
