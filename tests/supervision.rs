@@ -41,6 +41,15 @@ fn wait_for_restart(run: &mut KillOnDrop, dir: &Path, victim: &str, pid: u32) {
     );
 }
 
+fn restarts_of(dir: &Path, actor: &str) -> u32 {
+    SupervisorStatus::read(&RunDir::at(dir))
+        .unwrap()
+        .actors
+        .iter()
+        .find(|a| a.name == actor)
+        .map_or(0, |a| a.restarts)
+}
+
 #[test]
 fn every_actor_is_gone_within_two_seconds_of_a_kill_9_of_its_supervisor() {
     // Regression: the parent-death signal started a graceful stop with no bound; a learner in
@@ -116,4 +125,65 @@ fn an_actor_restarted_after_the_binary_was_replaced_runs_the_binary_the_run_star
     interrupt(run.id());
     let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
     assert!(ok, "{out}");
+}
+
+#[test]
+fn a_message_of_another_protocol_version_costs_the_run_nothing_but_a_count() {
+    // Regression: every receive ended its actor on a refused message (`?`), so one bad peer
+    // on the trajectory topic crash-looped the learner and the selector trainer.
+    let (_t, dir) = tempdir();
+    let mut run = start_run(
+        &dir,
+        &["run.timesteps=1000000", "run.stop_on_success=false"],
+    );
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "some episodes",
+        || {
+            dir.join("status/rollout-0.json").exists()
+                && counter(&dir, "rollout-0", "episodes") >= 3
+        },
+    );
+    let intruders = 3;
+    // Kept until the refusals are counted: a publisher's samples go with it.
+    let node = huge_ipc::RunNode::join(&run_id(&dir), "intruder").unwrap();
+    let publisher = node.trajectory_publisher(64).unwrap();
+    let mut t = huge_protocol::Trajectory::with_capacity(2, 1, 2, 1);
+    t.commanded_goal = vec![0.0, 0.0];
+    t.states.extend_from_slice(&[0.0, 0.0, 0.1, 0.0]);
+    t.actions.push(1.0);
+    for _ in 0..intruders {
+        publisher
+            .publish_claiming_protocol(&t, huge_protocol::PROTOCOL_VERSION + 1)
+            .unwrap();
+    }
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(30),
+        "both consumers to count the refusals",
+        || {
+            counter(&dir, "learner", "refused_messages") >= intruders
+                && counter(&dir, "selector", "refused_messages") >= intruders
+        },
+    );
+    drop((publisher, node));
+    assert_eq!(restarts_of(&dir, "learner"), 0);
+    assert_eq!(restarts_of(&dir, "selector"), 0);
+    let before = counter(&dir, "learner", "trajectories");
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(30),
+        "more trajectories",
+        || counter(&dir, "learner", "trajectories") > before + 2,
+    );
+    interrupt(run.id());
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
+    assert!(ok, "{out}");
+    let log = std::fs::read_to_string(dir.join("logs/learner.log")).unwrap();
+    let logged = log.matches("refused a message of protocol version").count();
+    assert_eq!(logged, 1, "logged once per publisher:\n{log}");
 }

@@ -42,6 +42,7 @@ pub fn run(
                 break;
             }
         }
+        rt.status.refused_messages = queries.stats().refused;
         rt.beat()?;
     }
     rt.beat_now()

@@ -95,6 +95,7 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<LearnerStatus>) -> Result<(
             updates,
             &mut rt.status,
         )?;
+        rt.status.refused_messages = trajectories.stats().refused;
         let chunk = debt.take(chunk_max);
         if chunk > 0 && learner.buffer().len() > 0 {
             learner.train(chunk as usize);
@@ -128,6 +129,7 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<LearnerStatus>) -> Result<(
     )?;
     learner.save_checkpoint(&checkpoint)?;
     learner.save_replay(&replay)?;
+    rt.status.refused_messages = trajectories.stats().refused;
     rt.beat_now()
 }
 

@@ -172,6 +172,7 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
         }
         weights.offer_to_late_joiners()?;
         report(&selector, rounds, answered_before, &mut rt.status);
+        rt.status.refused_messages = trajectories.stats().refused + label_in.stats().refused;
         rt.beat()?;
     }
     // Producers stopped first: count what is still queued so nothing goes unaccounted.
@@ -182,6 +183,7 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
         selector.on_label(&label);
     }
     report(&selector, rounds, answered_before, &mut rt.status);
+    rt.status.refused_messages = trajectories.stats().refused + label_in.stats().refused;
     rt.beat_now()
 }
 

@@ -52,8 +52,16 @@
 //! cannot open it ([`IpcError::IncompatiblePeer`], naming the topic), nor can one whose message
 //! types differ in name, size or alignment (iceoryx2 checks). Every message carries the version
 //! too and is refused on receipt if it differs ([`IpcError::ProtocolMismatch`]); a header that
-//! disagrees with its payload is refused as [`IpcError::Malformed`]. Refusals are counted
-//! ([`ReceiveStats`]) and do not stop the stream.
+//! disagrees with its payload is refused as [`IpcError::Malformed`]. A refused message is
+//! skipped: counted ([`ReceiveStats::refused`], which each actor reports in its status) and
+//! logged once per publisher; it never ends the stream nor the actor (a receive fails only
+//! when the transport does).
+//!
+//! # Heartbeats while blocked
+//! A blocking send (`publish_with_heartbeat`) calls the caller's [`Heartbeat`] before each
+//! attempt and waits at most as long as it says, sending the same sample again (a repeat the
+//! consumers that have it drop), so an actor waiting on a full queue keeps beating and is not
+//! taken for hung.
 //!
 //! # Threads
 //! iceoryx2's `ipc::Service` ports are not `Send`, and neither are this crate's ports and views

@@ -362,6 +362,8 @@ pub(crate) struct Inbox<
     stats: Cell<ReceiveStats>,
     /// The last sequence number seen from each publisher.
     last_sequence: RefCell<Vec<(UniquePublisherId, u64)>>,
+    /// Publishers whose first refused message was logged.
+    reported_peers: RefCell<Vec<UniquePublisherId>>,
     // Kept so that the services outlive the ports made from them.
     _service: PubSubService<ipc::Service, P, H>,
     _events: EventService<ipc::Service>,
@@ -388,6 +390,7 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
             protocol_version: node.protocol_version(),
             stats: Cell::new(ReceiveStats::default()),
             last_sequence: RefCell::new(Vec::new()),
+            reported_peers: RefCell::new(Vec::new()),
             _service: service,
             _events: events,
         })
@@ -425,25 +428,39 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
         repeat
     }
 
-    /// Counts a refused message and returns the error that says why.
-    pub fn refuse(&self, error: IpcError) -> IpcError {
+    /// Checks a message from `origin`: its protocol version, then its content (`decode`). A
+    /// message that fails is counted, logged for the first refusal from its publisher (a bad
+    /// peer sends many), and None: the caller skips it. A bad message never ends the stream,
+    /// nor the actor that reads it.
+    pub fn accept<T>(
+        &self,
+        origin: UniquePublisherId,
+        protocol_version: u32,
+        decode: impl FnOnce() -> Result<T, String>,
+    ) -> Option<T> {
+        let refusal = if protocol_version != self.protocol_version {
+            IpcError::ProtocolMismatch {
+                topic: self.topic.full.clone(),
+                found: protocol_version,
+                expected: self.protocol_version,
+            }
+        } else {
+            match decode() {
+                Ok(decoded) => return Some(decoded),
+                Err(reason) => IpcError::malformed(&self.topic.full, reason),
+            }
+        };
         let mut s = self.stats.get();
         s.refused += 1;
         self.stats.set(s);
-        error
-    }
-
-    /// Checks a message's protocol version against ours.
-    pub fn check_protocol(&self, found: u32) -> Result<(), IpcError> {
-        if found == self.protocol_version {
-            Ok(())
-        } else {
-            Err(self.refuse(IpcError::ProtocolMismatch {
-                topic: self.topic.full.clone(),
-                found,
-                expected: self.protocol_version,
-            }))
+        let mut reported = self.reported_peers.borrow_mut();
+        if !reported.contains(&origin) {
+            reported.push(origin);
+            tracing::warn!(
+                "{refusal} (skipped; further refusals from this publisher are only counted)"
+            );
         }
+        None
     }
 
     pub fn receive_error(&self, e: ReceiveError) -> IpcError {

@@ -130,8 +130,7 @@ impl Sequenced for EvalMessage {
     }
 }
 
-/// The next message that is not a repeat, if one is waiting; a refused one is an error naming
-/// the topic.
+/// The next message that is not a repeat, if one is waiting; a refused one is skipped.
 fn receive_sequenced<M: Sequenced>(inbox: &Inbox<M, ()>) -> Result<Option<M::Decoded>, IpcError> {
     loop {
         let Some(sample) = inbox
@@ -142,10 +141,11 @@ fn receive_sequenced<M: Sequenced>(inbox: &Inbox<M, ()>) -> Result<Option<M::Dec
             return Ok(None);
         };
         let message = sample.payload();
-        inbox.check_protocol(message.protocol_version())?;
-        let decoded = message
-            .decode()
-            .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+        let decode = || message.decode();
+        let Some(decoded) = inbox.accept(sample.origin(), message.protocol_version(), decode)
+        else {
+            continue;
+        };
         if inbox.is_repeat(sample.origin(), message.sequence()) {
             continue;
         }
@@ -197,23 +197,24 @@ impl QuerySubscriber {
         })
     }
 
-    /// The next query, if one is waiting; a refused message is an error naming the topic.
+    /// The next query, if one is waiting; a refused message is skipped, as for trajectories.
     pub fn receive(&self) -> Result<Option<Query>, IpcError> {
         let inbox = &self.inbox;
-        let Some(sample) = inbox
-            .subscriber
-            .receive()
-            .map_err(|e| inbox.receive_error(e))?
-        else {
-            return Ok(None);
-        };
-        let message = sample.payload();
-        inbox.check_protocol(message.protocol_version)?;
-        let query = message
-            .decode()
-            .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
-        inbox.count_received();
-        Ok(Some(query))
+        loop {
+            let Some(sample) = inbox
+                .subscriber
+                .receive()
+                .map_err(|e| inbox.receive_error(e))?
+            else {
+                return Ok(None);
+            };
+            let message = sample.payload();
+            let decode = || message.decode();
+            if let Some(query) = inbox.accept(sample.origin(), message.protocol_version, decode) {
+                inbox.count_received();
+                return Ok(Some(query));
+            }
+        }
     }
 
     pub fn stats(&self) -> ReceiveStats {
@@ -284,7 +285,7 @@ impl LabelSubscriber {
         })
     }
 
-    /// The next label, if one is waiting; a refused message is an error naming the topic.
+    /// The next label, if one is waiting; a refused message is skipped, as for trajectories.
     pub fn receive(&self) -> Result<Option<Label>, IpcError> {
         receive_sequenced(&self.inbox)
     }

@@ -176,8 +176,8 @@ impl TrajectorySubscriber {
     }
 
     /// The next trajectory, if one is waiting. A message of another protocol version or with a
-    /// header that disagrees with its payload is consumed and reported as an error naming the
-    /// topic; the following call goes on with the next message.
+    /// header that disagrees with its payload is skipped: counted ([`ReceiveStats::refused`])
+    /// and logged, naming the topic, once per publisher. An error is the transport's own.
     ///
     /// At most 4 views may be held at once; drop them (or call [`TrajectoryView::to_owned`])
     /// before receiving more.
@@ -192,10 +192,10 @@ impl TrajectorySubscriber {
                 return Ok(None);
             };
             let header = *sample.user_header();
-            inbox.check_protocol(header.protocol_version)?;
-            let kind = header
-                .validate(sample.payload().len())
-                .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+            let valid = || header.validate(sample.payload().len());
+            let Some(kind) = inbox.accept(sample.origin(), header.protocol_version, valid) else {
+                continue;
+            };
             if inbox.is_repeat(sample.origin(), header.sequence) {
                 continue;
             }

@@ -199,7 +199,7 @@ impl WeightSubscriber {
 
     /// The newest snapshot that arrived since the last call, if any (older unread ones are
     /// skipped). A refused message (another protocol version, wrong model, length mismatch) is
-    /// an error naming the topic; the next call goes on.
+    /// skipped, counted and logged once per publisher, as for trajectories.
     pub fn receive_latest(&self) -> Result<Option<WeightView<'_>>, IpcError> {
         let inbox = &self.inbox;
         let mut latest = None;
@@ -208,13 +208,14 @@ impl WeightSubscriber {
             .receive()
             .map_err(|e| inbox.receive_error(e))?
         {
-            // Release the older one before checking the newer (the borrow limit is 1).
-            drop(latest.take());
             let header = *sample.user_header();
-            inbox.check_protocol(header.protocol_version)?;
-            header
-                .validate(sample.payload().len(), self.model)
-                .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+            let valid = || header.validate(sample.payload().len(), self.model);
+            if inbox
+                .accept(sample.origin(), header.protocol_version, valid)
+                .is_none()
+            {
+                continue;
+            }
             inbox.count_received();
             latest = Some(sample);
         }

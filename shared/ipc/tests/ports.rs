@@ -44,31 +44,25 @@ fn query(id: u64) -> Query {
 }
 
 #[test]
-fn a_message_with_a_wrong_protocol_version_is_refused_with_an_error_naming_the_topic() {
+fn a_message_of_another_protocol_version_is_counted_and_skipped_and_the_stream_goes_on() {
+    // Regression: a refused message was an error, and every actor's receive ended the actor
+    // with `?`: one bad peer could crash-loop a run's learner.
     let run = run_for("version");
     let _guard = RunGuard(run.clone());
     let node = RunNode::join(&run, "learner").unwrap();
     let subscriber = node.trajectory_subscriber().unwrap();
     let publisher = node.trajectory_publisher(64).unwrap();
 
-    publisher
-        .publish_claiming_protocol(&small_trajectory(1), PROTOCOL_VERSION + 1)
-        .unwrap();
-    publisher.publish(&small_trajectory(2)).unwrap();
+    for episode in 1..=2 {
+        publisher
+            .publish_claiming_protocol(&small_trajectory(episode), PROTOCOL_VERSION + 1)
+            .unwrap();
+    }
+    publisher.publish(&small_trajectory(3)).unwrap();
 
-    let error = subscriber.receive().unwrap_err();
-    let message = error.to_string();
-    eprintln!("{message}");
-    assert!(
-        matches!(error, IpcError::ProtocolMismatch { found, .. } if found == PROTOCOL_VERSION + 1)
-    );
-    assert!(
-        message.contains(&format!("huge/{run}/trajectories")),
-        "{message}"
-    );
-    // The stream goes on with the next message.
-    assert_eq!(subscriber.receive().unwrap().unwrap().episode(), 2);
-    assert_eq!(subscriber.stats().refused, 1);
+    assert_eq!(subscriber.receive().unwrap().unwrap().episode(), 3);
+    assert!(subscriber.receive().unwrap().is_none());
+    assert_eq!(subscriber.stats().refused, 2);
     assert_eq!(subscriber.stats().received, 1);
 }
 

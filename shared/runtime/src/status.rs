@@ -65,6 +65,10 @@ pub struct LearnerStatus {
     pub policy_lag_sum: u64,
     pub policy_lag_trajectories: u64,
     pub policy_lag: u64,
+    /// Messages this incarnation refused and skipped (another protocol version, a header
+    /// that disagrees with its payload): counted, never fatal.
+    #[serde(default)]
+    pub refused_messages: u64,
 }
 
 /// A rollout worker: the run's budget (env steps, episodes) and, for worker 0, evaluations.
@@ -90,6 +94,10 @@ pub struct RolloutStatus {
     pub learner_resyncs: u64,
     /// Updates it waits for before its next episode (0 when not waiting).
     pub waiting_for_learner: u64,
+    /// Messages this incarnation refused and skipped (another protocol version, a header
+    /// that disagrees with its payload): counted, never fatal.
+    #[serde(default)]
+    pub refused_messages: u64,
 }
 
 /// The goal-selector trainer: queries, labels, rounds.
@@ -113,12 +121,20 @@ pub struct SelectorStatus {
     pub pending_queries: u64,
     pub comparisons: u64,
     pub validation_accuracy: Option<f64>,
+    /// Messages this incarnation refused and skipped (another protocol version, a header
+    /// that disagrees with its payload): counted, never fatal.
+    #[serde(default)]
+    pub refused_messages: u64,
 }
 
 /// A synthetic labeller (the run's own, or one attached by hand).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LabellerStatus {
     pub labels: u64,
+    /// Messages this incarnation refused and skipped (another protocol version, a header
+    /// that disagrees with its payload): counted, never fatal.
+    #[serde(default)]
+    pub refused_messages: u64,
 }
 
 /// The web labeller.
