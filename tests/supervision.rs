@@ -187,3 +187,38 @@ fn a_message_of_another_protocol_version_costs_the_run_nothing_but_a_count() {
     let logged = log.matches("refused a message of protocol version").count();
     assert_eq!(logged, 1, "logged once per publisher:\n{log}");
 }
+
+#[test]
+fn a_run_that_fails_by_its_restart_policy_still_writes_its_summary() {
+    // Regression: the supervisor bailed out before the summary, so a failed run left no
+    // summary.json (seen after an 80 s stall aborted a run).
+    let (_t, dir) = tempdir();
+    let mut run = start_run(
+        &dir,
+        &[
+            "run.timesteps=1000000",
+            "run.stop_on_success=false",
+            "pipeline.labeller_restart={ when = \"never\", max_restarts = 0, window_s = 60.0, backoff_s = 0.2 }",
+        ],
+    );
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "an evaluation",
+        || dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "evals") >= 1,
+    );
+    kill9(status(&dir, "labeller").header.pid);
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
+    assert!(!ok, "the run should fail: {out}");
+    assert!(out.contains("labeller"), "{out}");
+    let s = summary(&dir);
+    assert!(
+        s["failure"]
+            .as_str()
+            .is_some_and(|f| f.contains("labeller")),
+        "{s}"
+    );
+    assert!(s["episodes"].as_u64().is_some_and(|e| e > 0), "{s}");
+    assert!(dir.join("curve.png").is_file());
+}

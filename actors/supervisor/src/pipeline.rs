@@ -170,11 +170,8 @@ pub fn run_pipeline(
     write_supervisor_status(run_dir, &children)?;
     drop((evals, waiter, node));
     huge_ipc::cleanup_stale(&run_id).context("cleaning up shared memory after the run")?;
-    if let Some(message) = failure {
-        bail!(message);
-    }
     let algorithm = config.run.algorithm.name();
-    let summary = Summary::from_rows(
+    let mut summary = Summary::from_rows(
         &run_dir.name,
         config.env.name(),
         &algorithm,
@@ -182,6 +179,8 @@ pub fn run_pipeline(
         &rows,
         config.run.success_threshold,
     );
+    // A failed run is summed up too: what it had reached, and why it ended.
+    summary.failure = failure;
     summary.write(&run_dir.path)?;
     plot_learning_curve(
         &rows,
@@ -192,6 +191,9 @@ pub fn run_pipeline(
         ),
         &run_dir.curve_path(),
     )?;
+    if let Some(message) = summary.failure.clone() {
+        bail!(message);
+    }
     let restarts = children
         .iter()
         .map(|c| (c.spec.name.clone(), c.restarts))

@@ -48,6 +48,10 @@ pub struct Summary {
     pub success_threshold: f32,
     /// `None` when the run never reached `success_threshold`.
     pub to_success: Option<ToSuccess>,
+    /// Why the run ended early, when it failed (an actor failed more often than its restart
+    /// policy allows); absent for a run that ended by its budget, its target or Ctrl-C.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
 }
 
 /// serde_json writes a NaN float as `null`; this reads it back.
@@ -95,6 +99,7 @@ impl Summary {
             wall_s: last.map_or(0.0, |r| r.wall_s),
             success_threshold,
             to_success: first_success(rows, success_threshold),
+            failure: None,
         }
     }
 
