@@ -57,6 +57,7 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
     let run_dir = rt.run_dir().clone();
     let env = config.env.build();
     let (obs_dim, final_goal) = (env.spec().obs_dim, env.final_goal().to_vec());
+    let goal_dim = final_goal.len();
     let seed = role_seed(config.seed, SeedRole::Selector, rt.incarnation());
     let guard = huge_learn::init_torch(seed, config.runtime.torch_threads);
     let mut selector = SelectorActor::new(config, obs_dim, final_goal, seed, rt.incarnation())?;
@@ -83,7 +84,15 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
     };
     let replayed = match &config.labels.replay_from {
         Some(path) => {
-            let stored = huge_labels::Store::open(path)?.comparisons(None, 0)?;
+            // A database of another env is refused at start (huge-config, by the config.toml
+            // beside it); one copied away from its run is read row by row, and a row of
+            // another shape is skipped with a warning, never handed to the trainer.
+            let shape = huge_labels::Shape {
+                state_dim: obs_dim,
+                goal_dim,
+            };
+            let stored =
+                huge_labels::Store::open(path)?.comparisons_of_shape(None, 0, Some(shape))?;
             let n = selector.add_stored(&stored, true);
             tracing::info!(labels = n, from = %path.display(), "replaying recorded labels");
             n

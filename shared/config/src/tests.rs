@@ -167,6 +167,30 @@ fn a_replay_database_that_does_not_exist_is_refused_naming_the_key() {
 }
 
 #[test]
+fn a_replay_database_of_a_run_of_another_env_is_refused_naming_both_envs() {
+    // Regression: the selector trainer took the other env's states and panicked in tch at
+    // its first round, on every restart, until the run failed.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("labels.sqlite");
+    std::fs::write(&db, b"").unwrap();
+    std::fs::write(dir.path().join("config.toml"), "[env]\nname = \"maze\"\n").unwrap();
+    let replay = format!("labels.replay_from={:?}", db.to_str().unwrap());
+    let err = parse(&paper_config(), &[&replay]).unwrap_err().to_string();
+    assert!(err.contains("labels.replay_from"), "{err}");
+    assert!(
+        err.contains("maze") && err.contains("four_rooms"),
+        "both envs named: {err}"
+    );
+    // A database of the same env replays.
+    std::fs::write(
+        dir.path().join("config.toml"),
+        "[env]\nname = \"four_rooms\"\n",
+    )
+    .unwrap();
+    parse(&paper_config(), &[&replay]).unwrap();
+}
+
+#[test]
 fn rounds_by_time_must_not_be_negative() {
     let err = parse(&paper_config(), &["labels.every_seconds=-1"])
         .unwrap_err()

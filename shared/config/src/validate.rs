@@ -8,6 +8,14 @@ use std::fmt::Display;
 
 type Checked = Result<(), (String, String)>;
 
+/// The env of the run whose directory holds `file` (runs/NAME/labels.sqlite), from that
+/// run's config.toml; None where there is none (a database copied elsewhere).
+fn env_of_run_beside(file: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(file.parent()?.join("config.toml")).ok()?;
+    let table: toml::Table = toml::from_str(&text).ok()?;
+    Some(table.get("env")?.get("name")?.as_str()?.to_owned())
+}
+
 fn refuse(key: &str, message: String) -> Checked {
     Err((key.to_owned(), message))
 }
@@ -348,6 +356,20 @@ impl RunConfig {
                         path.display()
                     ),
                 );
+            }
+            // A label compares two states of its own env: another env's would crash the
+            // selector trainer on every restart (or, of the same shape, train it on nonsense).
+            if let Some(theirs) = env_of_run_beside(path) {
+                if theirs != self.env.name() {
+                    return refuse(
+                        "labels.replay_from",
+                        format!(
+                            "{} holds labels of a {theirs} run (its config.toml says so), but this run is {}: replay labels of the same env",
+                            path.display(),
+                            self.env.name()
+                        ),
+                    );
+                }
             }
         }
         Ok(())
