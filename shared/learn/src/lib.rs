@@ -10,6 +10,7 @@
 //!
 //! Everything here runs on the CPU by default; [`device`] picks a GPU when one is linked in.
 
+pub mod durable;
 pub mod gcsl;
 pub mod net;
 pub mod policy;

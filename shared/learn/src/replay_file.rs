@@ -4,8 +4,8 @@
 //! A safetensors file (like the weight checkpoints; PyTorch's `safetensors.torch.load_file`
 //! reads it): `dims` (obs, action, goal), per trajectory `lengths` and `meta` (worker,
 //! episode, kind, policy version, selector version), and the concatenated `states`,
-//! `actions` and `goals`. Written to a temporary name and renamed: a crash never leaves half
-//! a file.
+//! `actions` and `goals`. Written durably, the previous file kept ([`crate::durable`]): a
+//! crash never leaves half a file, and a damaged one falls back to the one before.
 
 use crate::gcsl::ReplayBuffer;
 use anyhow::{bail, Context, Result};
@@ -49,16 +49,28 @@ pub fn save_replay(buffer: &ReplayBuffer, path: &Path) -> Result<()> {
         ("actions", Tensor::from_slice(&actions)),
         ("goals", Tensor::from_slice(&goals)),
     ];
-    let tmp = path.with_extension("partial.safetensors");
-    Tensor::write_safetensors(&tensors, &tmp)
-        .with_context(|| format!("writing the replay buffer to {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("moving the replay buffer into {}", path.display()))
+    crate::durable::write_durably(path, |tmp| {
+        Tensor::write_safetensors(&tensors, tmp)
+            .with_context(|| format!("writing the replay buffer to {}", tmp.display()))
+    })
 }
 
 /// Reads a file [`save_replay`] wrote into a buffer of `capacity` (the newest trajectories
-/// kept if the file holds more). Refuses a file whose dimensions are not the run's.
+/// kept if the file holds more); a damaged one falls back to the previous file. Refuses a
+/// file whose dimensions are not the run's.
 pub fn load_replay(
+    path: &Path,
+    capacity: usize,
+    obs_dim: usize,
+    action_dim: usize,
+    goal_dim: usize,
+) -> Result<ReplayBuffer> {
+    crate::durable::read_with_fallback(path, |p| {
+        read_replay(p, capacity, obs_dim, action_dim, goal_dim)
+    })
+}
+
+fn read_replay(
     path: &Path,
     capacity: usize,
     obs_dim: usize,
@@ -187,6 +199,22 @@ mod tests {
             err.contains("replay.safetensors") && err.contains("[3, 2, 2]"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_corrupt_replay_file_falls_back_to_the_previous_one() {
+        // Regression: a damaged replay file was fatal to the learner at every restart.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("replay.safetensors");
+        let mut buffer = ReplayBuffer::new(10);
+        buffer.push(trajectory(2, 1, EpisodeKind::Explore));
+        save_replay(&buffer, &path).unwrap();
+        buffer.push(trajectory(3, 2, EpisodeKind::Explore));
+        save_replay(&buffer, &path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let back = load_replay(&path, 10, 3, 2, 2).unwrap();
+        assert_eq!(back.len(), 1, "the previous file, of one trajectory");
     }
 
     #[test]

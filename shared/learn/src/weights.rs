@@ -58,19 +58,20 @@ pub fn load_flat(vs: &mut VarStore, flat: &[f32]) -> Result<()> {
     Ok(())
 }
 
-/// Saves `vs` as safetensors, atomically (a crash never leaves a half-written checkpoint).
+/// Saves `vs` as safetensors, durably, keeping the previous checkpoint ([`crate::durable`]).
 pub fn save_checkpoint(vs: &VarStore, path: &Path) -> Result<()> {
-    let tmp = path.with_extension("partial.safetensors");
-    vs.save(&tmp)
-        .with_context(|| format!("writing checkpoint {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("moving checkpoint into {}", path.display()))?;
-    Ok(())
+    crate::durable::write_durably(path, |tmp| {
+        vs.save(tmp)
+            .with_context(|| format!("writing checkpoint {}", tmp.display()))
+    })
 }
 
+/// Loads a checkpoint [`save_checkpoint`] wrote; a damaged one falls back to the previous.
 pub fn load_checkpoint(vs: &mut VarStore, path: &Path) -> Result<()> {
-    vs.load(path)
-        .with_context(|| format!("loading checkpoint {}", path.display()))
+    crate::durable::read_with_fallback(path, |p| {
+        vs.load(p)
+            .with_context(|| format!("loading checkpoint {}", p.display()))
+    })
 }
 
 #[cfg(test)]
@@ -129,5 +130,20 @@ mod tests {
         let header = std::str::from_utf8(&bytes[8..8 + header_len]).unwrap();
         assert!(header.contains("\"F32\""), "{header}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_corrupt_checkpoint_falls_back_to_the_previous_one() {
+        // Regression: a checkpoint cut short (a crash, a full disk) was fatal at every restart.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("policy.safetensors");
+        let (older, newer) = (store(5), store(6));
+        save_checkpoint(&older, &path).unwrap();
+        save_checkpoint(&newer, &path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let mut loaded = store(7);
+        load_checkpoint(&mut loaded, &path).unwrap();
+        assert_eq!(flatten(&loaded), flatten(&older));
     }
 }
