@@ -222,3 +222,80 @@ fn a_run_that_fails_by_its_restart_policy_still_writes_its_summary() {
     assert!(s["episodes"].as_u64().is_some_and(|e| e > 0), "{s}");
     assert!(dir.join("curve.png").is_file());
 }
+
+/// Kills `victim` and then its next incarnation as soon as it has written its first status
+/// (before its next heartbeat), and waits for the third to count itself.
+fn kill_twice_in_quick_succession(run: &mut KillOnDrop, dir: &Path, victim: &str) {
+    let first = status(dir, victim).header.pid;
+    kill9(first);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let second = loop {
+        // Polled tightly: the second incarnation must die before its next heartbeat (0.2 s).
+        if let Some(s) = read_actor_statuses(&RunDir::at(dir)).remove(victim) {
+            if s.header.pid != first {
+                break s.header.pid;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no second incarnation of {victim}"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    kill9(second);
+    wait_on_run(
+        run,
+        dir,
+        Duration::from_secs(30),
+        &format!("{victim}'s third incarnation"),
+        || {
+            let s = status(dir, victim).header;
+            s.pid != first && s.pid != second && s.incarnation == 2
+        },
+    );
+}
+
+#[test]
+fn counters_survive_two_restarts_in_quick_succession() {
+    // Regression: a restarted actor wrote empty counters at once; killed again before its
+    // next heartbeat, the one after it started from episodes, steps and evaluations 0.
+    let (_t, dir) = tempdir();
+    let mut run = start_run(&dir, &["run.timesteps=6000", "run.stop_on_success=false"]);
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "some evaluations",
+        || dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "evals") >= 3,
+    );
+    let episodes_at_kill = counter(&dir, "rollout-0", "episodes");
+    kill_twice_in_quick_succession(&mut run, &dir, "rollout-0");
+    let third = status(&dir, "rollout-0");
+    assert!(
+        field(&third, "episodes").unwrap() as u64 >= episodes_at_kill,
+        "the counters went back: {third:?}, {episodes_at_kill} episodes at the kill"
+    );
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(180));
+    assert!(ok, "{out}");
+    // The learner lived through it all: it received every training step the incarnations
+    // took. Theirs may lack what each did after its last heartbeat (at most 0.2 s, twice).
+    let steps = counter(&dir, "rollout-0", "env_steps");
+    let received = counter(&dir, "learner", "steps_received");
+    eprintln!("rollout env_steps {steps}, learner steps_received {received}");
+    assert!(
+        steps <= received && steps * 10 >= received * 9,
+        "rollout counted {steps} steps, the learner received {received}"
+    );
+    // Every evaluation counted once: one metrics row each (a worker killed between counting
+    // an evaluation and sending it counts one the supervisor never saw).
+    let rows = std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .count() as u64
+        - 1;
+    let evals = counter(&dir, "rollout-0", "evals");
+    assert!(
+        rows <= evals && evals <= rows + 2,
+        "{evals} evaluations, {rows} rows"
+    );
+}
