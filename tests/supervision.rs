@@ -299,3 +299,43 @@ fn counters_survive_two_restarts_in_quick_succession() {
         "{evals} evaluations, {rows} rows"
     );
 }
+
+#[test]
+fn a_restarted_selector_trainer_has_every_synthetic_label_it_had() {
+    // Regression: only people's answers were stored; with synthetic labels (the default) a
+    // restarted selector trainer started with no comparison at all.
+    let (_t, dir) = tempdir();
+    let mut run = start_run(
+        &dir,
+        &["run.timesteps=1000000", "run.stop_on_success=false"],
+    );
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "some comparisons",
+        || {
+            dir.join("status/selector.json").exists()
+                && counter(&dir, "selector", "comparisons") >= 40
+        },
+    );
+    let had = counter(&dir, "selector", "comparisons");
+    let pid = status(&dir, "selector").header.pid;
+    kill9(pid);
+    wait_for_restart(&mut run, &dir, "selector", pid);
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(30),
+        "the new trainer's report",
+        || field(&status(&dir, "selector"), "recovered_labels").is_some_and(|n| n > 0.0),
+    );
+    let recovered = counter(&dir, "selector", "recovered_labels");
+    assert!(
+        recovered >= had,
+        "the trainer had {had} comparisons, its successor recovered {recovered}"
+    );
+    interrupt(run.id());
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
+    assert!(ok, "{out}");
+}

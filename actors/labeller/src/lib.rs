@@ -40,6 +40,13 @@ impl SyntheticLabeller {
         }
     }
 
+    /// The oracle's distances of the query's left and right states to its goal, without
+    /// noise: what the label database keeps beside the answer.
+    pub fn oracle_distances(&self, query: &Query) -> (f32, f32) {
+        let d = |state: &[f32]| self.env.oracle_distance(state, &query.goal);
+        (d(&query.left), d(&query.right))
+    }
+
     pub fn answer(&mut self, query: &Query) -> Label {
         let mut noisy = |state: &[f32]| {
             let d = self.env.oracle_distance(state, &query.goal);

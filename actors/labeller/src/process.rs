@@ -1,11 +1,13 @@
 //! The synthetic labeller's process: the run's own (`huge actor labeller`, started by the
 //! supervisor) or one a person attaches to a running job (`huge label --run DIR`). It blocks
-//! until queries arrive and answers each at once.
+//! until queries arrive and answers each at once, storing each answer in the run's label
+//! database (as the web labeller does) before it sends it.
 
 use crate::{SyntheticLabeller, SyntheticSettings};
 use anyhow::Result;
 use huge_config::RunConfig;
 use huge_ipc::{RunNode, Waiter, WakeSource};
+use huge_labels::{LabelRecord, Store};
 use huge_runtime::seeds::name_hash;
 use huge_runtime::{role_seed, ActorRuntime, LabellerStatus, RunDir, SeedRole};
 
@@ -25,7 +27,11 @@ pub fn run(
     rt: &mut ActorRuntime<LabellerStatus>,
 ) -> Result<()> {
     let mut labeller = SyntheticLabeller::new(config.env.build(), settings(config), seed);
-    let node = RunNode::join(&rt.run_dir().run_id()?, name)?;
+    let run_id = rt.run_dir().run_id()?;
+    // Stored like people's answers, before they are sent: a restarted selector trainer reads
+    // them back, so it has every label it had.
+    let store = Store::open(&rt.run_dir().labels_db())?;
+    let node = RunNode::join(&run_id, name)?;
     let queries = node.query_subscriber()?;
     let labels = node.label_publisher()?;
     let waiter = Waiter::new()?;
@@ -34,9 +40,28 @@ pub fn run(
     while !rt.should_stop() && !enough(rt) {
         waiter.wait(&[&queries as &dyn WakeSource], rt.until_next_beat())?;
         while let Some(query) = queries.receive()? {
-            labels.publish_with_heartbeat(&labeller.answer(&query), &mut || {
-                rt.beat_while_blocked()
-            })?;
+            let mut label = labeller.answer(&query);
+            let record = LabelRecord {
+                query_id: query.id,
+                answer: label.answer,
+                annotator: Some(name.to_owned()),
+                response_s: None,
+                goal: query.goal.clone(),
+                left: query.left.clone(),
+                right: query.right.clone(),
+                policy_version: query.policy_version,
+                selector_version: query.selector_version,
+                oracle: Some(labeller.oracle_distances(&query)),
+                published: true,
+                run_id: run_id.as_str().to_owned(),
+            };
+            // One that cannot be stored (a state the store refuses) still trains the running
+            // trainer; only a restarted one would not have it.
+            match store.insert(&record) {
+                Ok(row) => label.stored_row = row as u64,
+                Err(e) => tracing::warn!(query = query.id, "label not stored: {e:#}"),
+            }
+            labels.publish_with_heartbeat(&label, &mut || rt.beat_while_blocked())?;
             rt.status.labels += 1;
             if enough(rt) {
                 break;
