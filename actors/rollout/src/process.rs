@@ -129,14 +129,15 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
                 rt.status.robust_success = Some(robust.success);
                 // The counters first: the supervisor reads them when the record arrives.
                 rt.beat_now()?;
-                evals.publish(&EvalRecord {
+                let record = EvalRecord {
                     evaluation: rt.status.evals,
                     episodes: worker.episodes * workers,
                     success: paper.success,
                     distance: paper.distance,
                     robust_success: robust.success,
                     robust_distance: robust.distance,
-                })?;
+                };
+                evals.publish_with_heartbeat(&record, &mut || rt.beat_while_blocked())?;
                 tracing::info!(
                     episodes = worker.episodes,
                     success = paper.success,
@@ -177,7 +178,8 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         rt.status.waiting_for_learner = 0;
         stall = None;
         let t = worker.explore_episode();
-        trajectories.publish(&t)?;
+        // A consumer with a full queue makes this wait: the heartbeat goes on meanwhile.
+        trajectories.publish_with_heartbeat(&t, &mut || rt.beat_while_blocked())?;
         rt.status.env_steps += t.len() as u64;
         rt.status.episodes += 1;
         let (pv, sv) = worker.versions();
@@ -190,6 +192,7 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         rt.status.sent_trajectories = stats.sent;
         rt.status.waited_sends = stats.waited;
         rt.status.dropped_trajectories = stats.undelivered;
+        rt.status.refused_messages = policy.stats().refused + selector.stats().refused;
         rt.beat()?;
     }
     rt.beat_now()

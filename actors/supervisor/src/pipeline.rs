@@ -5,7 +5,7 @@
 //! run when the budget is spent, the task is solved (`run.stop_on_success`) or the user
 //! presses Ctrl-C.
 
-use crate::processes::{ActorSpec, ActorState, SupervisedChild};
+use crate::processes::{ActorProgram, ActorSpec, ActorState, SupervisedChild};
 use anyhow::{bail, Context, Result};
 use huge_config::{LabelSource, RunConfig, TimestepAccounting};
 use huge_ipc::{RunNode, Waiter, WakeSource};
@@ -14,6 +14,7 @@ use huge_runtime::status::{now_unix, read_actor_statuses};
 use huge_runtime::{ActorStatus, RunDir, SupervisedActor, SupervisorStatus};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 pub struct PipelineOutcome {
@@ -24,13 +25,18 @@ pub struct PipelineOutcome {
 }
 
 /// The actors a config asks for, in start order.
-pub fn actor_specs(config: &RunConfig, run_dir: &RunDir) -> Vec<ActorSpec> {
+pub fn actor_specs(
+    config: &RunConfig,
+    run_dir: &RunDir,
+    program: &Arc<ActorProgram>,
+) -> Vec<ActorSpec> {
     let parent = std::process::id().to_string();
     let p = &config.pipeline;
     let dir = run_dir.path.to_string_lossy().into_owned();
     let spec =
         |name: String, role: &str, index: usize, restart: &huge_config::RestartPolicy| ActorSpec {
             log: run_dir.log_path(&name),
+            program: Arc::clone(program),
             args: vec![
                 "actor".into(),
                 role.into(),
@@ -68,6 +74,8 @@ pub fn run_pipeline(
     stop: &AtomicBool,
 ) -> Result<PipelineOutcome> {
     let started = Instant::now();
+    // Opened first, before anything can replace the file (see ActorProgram).
+    let program = ActorProgram::this_process().context("opening the huge binary for the actors")?;
     std::fs::write(run_dir.config_path(), config.to_toml())
         .with_context(|| format!("writing {}", run_dir.config_path().display()))?;
     let _ = std::fs::remove_file(run_dir.stop_file());
@@ -80,20 +88,25 @@ pub fn run_pipeline(
     let waiter = Waiter::new()?;
 
     let mut children = Vec::new();
-    for spec in actor_specs(config, run_dir) {
+    for spec in actor_specs(config, run_dir, &program) {
         let name = spec.name.clone();
         children
             .push(SupervisedChild::start(spec).with_context(|| format!("starting actor {name}"))?);
     }
     let mut metrics = MetricsWriter::create(&run_dir.path)?;
     let mut rows = Vec::new();
+    // The run's totals at the latest tick: what the summary reports, also past the last
+    // evaluation (a budget spent, a failure, Ctrl-C).
+    let (mut env_steps, mut episodes, mut labels) = (0u64, 0u64, 0u64);
     let (mut interrupted, mut failure) = (false, None);
     let mut cleanup_due = false;
     let p = &config.pipeline;
     let tick = Duration::from_millis(100);
+    let hung_after = Duration::from_secs_f64(p.hung_after_s);
     'supervise: loop {
         waiter.wait(&[&evals as &dyn WakeSource], tick)?;
         let statuses = read_actor_statuses(run_dir);
+        let now = Instant::now();
         for child in children.iter_mut() {
             // A dead actor's ports count as connected until cleaned up (publishers would wait
             // on its full queue): clean up as soon as it is reaped.
@@ -101,11 +114,11 @@ pub fn run_pipeline(
                 cleanup_due = true;
             }
             if child.state == ActorState::Running
-                && is_hung(child, statuses.get(&child.spec.name), p.hung_after_s)
+                && child.is_hung(statuses.get(&child.spec.name), hung_after, now)
             {
                 tracing::warn!(
                     actor = child.spec.name,
-                    "no heartbeat for {} s: killing it as hung",
+                    "no heartbeat for {} s (or none since its start): killing it as hung",
                     p.hung_after_s
                 );
                 child.kill_as_hung();
@@ -131,6 +144,7 @@ pub fn run_pipeline(
 
         // Metrics: each evaluation record becomes a row with the run's totals.
         let totals = Totals::of(&statuses, config);
+        (env_steps, episodes, labels) = (totals.env_steps, totals.episodes, totals.labels);
         while let Some(e) = evals.receive()? {
             let row = MetricsRow {
                 timesteps: totals.env_steps,
@@ -162,11 +176,8 @@ pub fn run_pipeline(
     write_supervisor_status(run_dir, &children)?;
     drop((evals, waiter, node));
     huge_ipc::cleanup_stale(&run_id).context("cleaning up shared memory after the run")?;
-    if let Some(message) = failure {
-        bail!(message);
-    }
     let algorithm = config.run.algorithm.name();
-    let summary = Summary::from_rows(
+    let mut summary = Summary::from_rows(
         &run_dir.name,
         config.env.name(),
         &algorithm,
@@ -174,6 +185,12 @@ pub fn run_pipeline(
         &rows,
         config.run.success_threshold,
     );
+    summary.timesteps = summary.timesteps.max(env_steps);
+    summary.episodes = summary.episodes.max(episodes);
+    summary.labels = summary.labels.max(labels);
+    summary.wall_s = started.elapsed().as_secs_f64();
+    // A failed run is summed up too: what it had reached, and why it ended.
+    summary.failure = failure;
     summary.write(&run_dir.path)?;
     plot_learning_curve(
         &rows,
@@ -184,6 +201,9 @@ pub fn run_pipeline(
         ),
         &run_dir.curve_path(),
     )?;
+    if let Some(message) = summary.failure.clone() {
+        bail!(message);
+    }
     let restarts = children
         .iter()
         .map(|c| (c.spec.name.clone(), c.restarts))
@@ -222,16 +242,6 @@ impl Totals {
                 .map_or(0, |s| s.labels),
             charged,
         }
-    }
-}
-
-/// Hung: running, and its last heartbeat (or its start, before the first one) is too old.
-fn is_hung(child: &SupervisedChild, status: Option<&ActorStatus>, hung_after_s: f64) -> bool {
-    let Some(pid) = child.pid() else { return false };
-    match status {
-        Some(s) if s.header.pid == pid => now_unix() - s.header.heartbeat_unix > hung_after_s,
-        // No heartbeat from this incarnation yet: give it the start-up allowance.
-        _ => false,
     }
 }
 

@@ -21,7 +21,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
 use crate::error::IpcError;
-use crate::port::{configure, open_error, protocol_attribute, Inbox, Outbox, TopicName};
+use crate::port::{
+    configure, no_heartbeat, open_error, protocol_attribute, Inbox, Outbox, TopicName,
+};
 use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
 use crate::waiter::{sealed, WakeSource};
 use crate::wire::{model_from_u8, WeightSnapshotHeader};
@@ -116,17 +118,20 @@ impl WeightPublisher {
         };
         self.refresh_known_subscribers();
         let publisher = &self.outbox.publisher;
-        self.outbox.send(|_sequence| {
-            let mut sample = publisher
-                .loan_slice_uninit(weights.len())
-                .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
-            *sample.user_header_mut() = header;
-            for (d, s) in sample.payload_mut().iter_mut().zip(weights) {
-                *d = MaybeUninit::new(*s);
-            }
-            // SAFETY: the payload has exactly `weights.len()` floats and each was written above.
-            Ok(unsafe { sample.assume_init() })
-        })
+        self.outbox.send(
+            |_sequence| {
+                let mut sample = publisher
+                    .loan_slice_uninit(weights.len())
+                    .map_err(|e| IpcError::transport(topic, "loaning a sample", e))?;
+                *sample.user_header_mut() = header;
+                for (d, s) in sample.payload_mut().iter_mut().zip(weights) {
+                    *d = MaybeUninit::new(*s);
+                }
+                // SAFETY: the payload has exactly `weights.len()` floats and each was written above.
+                Ok(unsafe { sample.assume_init() })
+            },
+            &mut no_heartbeat,
+        ) // newest wins: never waits
     }
 
     /// Hands the latest snapshot to subscribers that joined since the last publish or offer,
@@ -194,7 +199,7 @@ impl WeightSubscriber {
 
     /// The newest snapshot that arrived since the last call, if any (older unread ones are
     /// skipped). A refused message (another protocol version, wrong model, length mismatch) is
-    /// an error naming the topic; the next call goes on.
+    /// skipped, counted and logged once per publisher, as for trajectories.
     pub fn receive_latest(&self) -> Result<Option<WeightView<'_>>, IpcError> {
         let inbox = &self.inbox;
         let mut latest = None;
@@ -203,13 +208,14 @@ impl WeightSubscriber {
             .receive()
             .map_err(|e| inbox.receive_error(e))?
         {
-            // Release the older one before checking the newer (the borrow limit is 1).
-            drop(latest.take());
             let header = *sample.user_header();
-            inbox.check_protocol(header.protocol_version)?;
-            header
-                .validate(sample.payload().len(), self.model)
-                .map_err(|reason| inbox.refuse(IpcError::malformed(&inbox.topic.full, reason)))?;
+            let valid = || header.validate(sample.payload().len(), self.model);
+            if inbox
+                .accept(sample.origin(), header.protocol_version, valid)
+                .is_none()
+            {
+                continue;
+            }
             inbox.count_received();
             latest = Some(sample);
         }

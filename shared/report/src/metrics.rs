@@ -256,7 +256,7 @@ pub(crate) mod tests {
         let path = dir.path().join(METRICS_FILE);
         fs::write(
             &path,
-            format!("{METRICS_HEADER}\n1,1,1,0.5,0.2,1.0\n2,2,two,0.5,0.2,2.0\n"),
+            format!("{METRICS_HEADER}\n1,1,1,0.5,0.2,0.5,0.2,1.0\n2,2,two,0.5,0.2,0.5,0.2,2.0\n"),
         )
         .unwrap();
         let err = format!("{:#}", read_metrics(&path).unwrap_err());

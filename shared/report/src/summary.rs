@@ -61,6 +61,10 @@ pub struct Summary {
     pub solved: Option<ToSuccess>,
     /// Where the paper's evaluation first reached `success_threshold` ([`first_success`]).
     pub paper_success: Option<ToSuccess>,
+    /// Why the run ended early, when it failed (an actor failed more often than its restart
+    /// policy allows); absent for a run that ended by its budget, its target or Ctrl-C.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
 }
 
 /// serde_json writes a NaN float as `null`; this reads it back.
@@ -137,6 +141,7 @@ impl Summary {
             success_threshold,
             solved: solved_at(rows, success_threshold),
             paper_success: first_success(rows, success_threshold),
+            failure: None,
         }
     }
 

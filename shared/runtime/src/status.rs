@@ -24,8 +24,12 @@ use crate::RunDir;
 pub struct Header {
     pub name: String,
     pub pid: u32,
-    /// Seconds since the Unix epoch of this write.
+    /// Seconds since the Unix epoch of this write (for people and rates; the supervisor
+    /// judges hangs by `beats` on its own monotonic clock, not by this wall-clock time).
     pub heartbeat_unix: f64,
+    /// Heartbeats this process has written, this one included: a new value is a sign of life.
+    #[serde(default)]
+    pub beats: u64,
     pub started_unix: f64,
     /// 0 for the first process of this actor, +1 per restart.
     pub incarnation: u64,
@@ -61,6 +65,10 @@ pub struct LearnerStatus {
     pub policy_lag_sum: u64,
     pub policy_lag_trajectories: u64,
     pub policy_lag: u64,
+    /// Messages this incarnation refused and skipped (another protocol version, a header
+    /// that disagrees with its payload): counted, never fatal.
+    #[serde(default)]
+    pub refused_messages: u64,
 }
 
 /// A rollout worker: the run's budget (env steps, episodes) and, for worker 0, evaluations.
@@ -89,6 +97,10 @@ pub struct RolloutStatus {
     pub learner_resyncs: u64,
     /// Updates it waits for before its next episode (0 when not waiting).
     pub waiting_for_learner: u64,
+    /// Messages this incarnation refused and skipped (another protocol version, a header
+    /// that disagrees with its payload): counted, never fatal.
+    #[serde(default)]
+    pub refused_messages: u64,
 }
 
 /// The goal-selector trainer: queries, labels, rounds.
@@ -112,12 +124,20 @@ pub struct SelectorStatus {
     pub pending_queries: u64,
     pub comparisons: u64,
     pub validation_accuracy: Option<f64>,
+    /// Messages this incarnation refused and skipped (another protocol version, a header
+    /// that disagrees with its payload): counted, never fatal.
+    #[serde(default)]
+    pub refused_messages: u64,
 }
 
 /// A synthetic labeller (the run's own, or one attached by hand).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LabellerStatus {
     pub labels: u64,
+    /// Messages this incarnation refused and skipped (another protocol version, a header
+    /// that disagrees with its payload): counted, never fatal.
+    #[serde(default)]
+    pub refused_messages: u64,
 }
 
 /// The web labeller.
@@ -277,6 +297,7 @@ impl StatusWriter {
                 name: name.to_owned(),
                 pid: std::process::id(),
                 heartbeat_unix: now_unix(),
+                beats: 0,
                 started_unix: now_unix(),
                 incarnation,
                 memory: None,
@@ -286,6 +307,7 @@ impl StatusWriter {
 
     pub fn write<S: Role>(&mut self, status: &S) -> Result<()> {
         self.header.heartbeat_unix = now_unix();
+        self.header.beats += 1;
         self.header.memory = own_memory();
         write_json_atomic(
             &self.path,
