@@ -4,12 +4,12 @@
 //! one trajectory, the action taken at `t1` is a good action in state `s_t1` for the goal
 //! `g = goal_of(s_t2)`. The policy is fit by cross-entropy on such relabelled triples.
 
+use crate::adam::Adam;
 use crate::policy::Policy;
 use huge_protocol::Trajectory;
 use rand::Rng;
 use std::collections::VecDeque;
 use std::ops::Range;
-use tch::nn::{self, OptimizerConfig};
 use tch::Tensor;
 
 /// The most recent trajectories, oldest dropped first.
@@ -128,7 +128,7 @@ pub struct GcslSettings {
 /// The policy and its optimiser: one call of [`GcslLearner::update`] is one Adam step.
 pub struct GcslLearner {
     pub policy: Policy,
-    optimizer: nn::Optimizer,
+    optimizer: Adam,
     settings: GcslSettings,
     goal_range: Range<usize>,
     batch: RelabelledBatch,
@@ -141,7 +141,7 @@ impl GcslLearner {
         goal_range: Range<usize>,
         settings: GcslSettings,
     ) -> anyhow::Result<Self> {
-        let optimizer = nn::Adam::default().build(policy.vs(), settings.learning_rate)?;
+        let optimizer = Adam::new(policy.vs(), settings.learning_rate)?;
         Ok(GcslLearner {
             policy,
             optimizer,

@@ -4,12 +4,14 @@
 //! - [`policy`]: the goal-conditioned policy pi(a | s, g): categorical for discrete actions,
 //!   a tanh-Gaussian (or a mixture of them) for box actions.
 //! - [`selector`]: the goal selector f(s, g), trained from pairwise comparisons (Bradley-Terry).
+//! - [`adam`]: Adam with gradient-norm clipping, fused into one pass over the parameters.
 //! - [`gcsl`]: the replay buffer and the hindsight-relabelled supervised policy update.
 //! - [`weights`]: flat f32 snapshots (what travels between actors) and safetensors checkpoints.
 //! - [`replay_file`]: the replay buffer on disk, for a restarted learner.
 //!
 //! Everything here runs on the CPU by default; [`device`] picks a GPU when one is linked in.
 
+pub mod adam;
 pub mod gcsl;
 pub mod net;
 pub mod policy;

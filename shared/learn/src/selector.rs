@@ -4,10 +4,11 @@
 //! It never needs to be a calibrated distance: HUGE only uses it to rank frontier states and
 //! samples the commanded goal from softmax(f).
 
+use crate::adam::Adam;
 use crate::net::{state_goal_input, Mlp, NetConfig};
 use rand::Rng;
 use std::collections::VecDeque;
-use tch::nn::{self, Module, OptimizerConfig};
+use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 pub struct GoalSelector {
@@ -100,7 +101,7 @@ pub struct RoundStats {
 /// The goal selector, its optimiser and the comparisons it learns from.
 pub struct SelectorTrainer {
     pub selector: GoalSelector,
-    optimizer: nn::Optimizer,
+    optimizer: Adam,
     settings: SelectorSettings,
     train: VecDeque<Comparison>,
     validation: VecDeque<Comparison>,
@@ -109,7 +110,7 @@ pub struct SelectorTrainer {
 
 impl SelectorTrainer {
     pub fn new(selector: GoalSelector, settings: SelectorSettings) -> anyhow::Result<Self> {
-        let optimizer = nn::Adam::default().build(&selector.vs, settings.learning_rate)?;
+        let optimizer = Adam::new(&selector.vs, settings.learning_rate)?;
         Ok(SelectorTrainer {
             selector,
             optimizer,

@@ -1,0 +1,358 @@
+//! Adam with gradient-norm clipping, in one pass over the parameters.
+//!
+//! The same arithmetic as libtorch's `torch::optim::Adam` (what tch's `nn::Adam` wraps) after
+//! tch's `clip_grad_norm`, but fused: libtorch runs about ten element-wise kernels per
+//! parameter tensor (norm, clip, two for each moment, sqrt, div, add, addcdiv), each a pass
+//! over memory and two of them allocating a fresh temporary, plus a dispatch each. A profile
+//! of the paper's policy update put about a third of its time there (BENCHMARKS.md,
+//! Learning). Here: one read of the gradients for their norm, then one pass that updates the
+//! moments and the parameter of each element together, with no allocation.
+
+use tch::nn::{self, OptimizerConfig};
+use tch::{Device, Kind, Tensor};
+
+/// Elements below which a step is not worth splitting across threads (a thread start costs
+/// about as much as updating this many).
+const ELEMENTS_PER_THREAD: usize = 1 << 17;
+
+/// Adam's defaults, as in libtorch and the paper's PyTorch code.
+const BETA1: f64 = 0.9;
+const BETA2: f64 = 0.999;
+const EPS: f64 = 1e-8;
+
+/// Adam over the trainable variables of a [`nn::VarStore`]; see the module doc.
+pub struct Adam {
+    learning_rate: f64,
+    /// Where the moments live; on a GPU libtorch's own Adam does the step (the fused pass
+    /// reads host memory).
+    state: State,
+}
+
+enum State {
+    Host(HostAdam),
+    Device(nn::Optimizer),
+}
+
+struct HostAdam {
+    params: Vec<Tensor>,
+    /// First and second moments, one vector per parameter tensor.
+    exp_avg: Vec<Vec<f32>>,
+    exp_avg_sq: Vec<Vec<f32>>,
+    step: i32,
+    /// libtorch's own optimizer object, only to release the gradients before a backward
+    /// (tch has no other way to set a gradient to none). Released gradients are taken over
+    /// by the next backward instead of accumulated into: no zeroing pass, no add pass.
+    releaser: tch::COptimizer,
+}
+
+impl Adam {
+    pub fn new(vs: &nn::VarStore, learning_rate: f64) -> anyhow::Result<Self> {
+        let state = if vs.device() == Device::Cpu {
+            let params = vs.trainable_variables();
+            let mut releaser = tch::COptimizer::sgd(0.0, 0.0, 0.0, 0.0, false)?;
+            for p in &params {
+                anyhow::ensure!(p.kind() == Kind::Float, "Adam: a parameter of {:?}", p.kind());
+                releaser.add_parameters(p, 0)?;
+            }
+            let zeros = |p: &Tensor| vec![0f32; p.numel()];
+            State::Host(HostAdam {
+                exp_avg: params.iter().map(zeros).collect(),
+                exp_avg_sq: params.iter().map(zeros).collect(),
+                params,
+                step: 0,
+                releaser,
+            })
+        } else {
+            State::Device(nn::Adam::default().build(vs, learning_rate)?)
+        };
+        Ok(Adam {
+            learning_rate,
+            state,
+        })
+    }
+
+    /// Gradients of `loss`, clipped to a global L2 norm of at most `max_norm`, then one Adam
+    /// step.
+    pub fn backward_step_clip_norm(&mut self, loss: &Tensor, max_norm: f64) {
+        match &mut self.state {
+            State::Device(optimizer) => optimizer.backward_step_clip_norm(loss, max_norm),
+            State::Host(adam) => {
+                adam.releaser.zero_grad().expect("releasing the gradients");
+                loss.backward();
+                adam.step(self.learning_rate, max_norm);
+            }
+        }
+    }
+}
+
+/// One parameter tensor's slices for the fused pass.
+struct Slot<'a> {
+    param: &'a mut [f32],
+    grad: &'a [f32],
+    exp_avg: &'a mut [f32],
+    exp_avg_sq: &'a mut [f32],
+}
+
+/// The scalars of one step, the same for every element.
+#[derive(Clone, Copy)]
+struct StepScalars {
+    clip: f32,
+    beta1: f32,
+    one_minus_beta1: f32,
+    beta2: f32,
+    one_minus_beta2: f32,
+    bias_correction2_sqrt: f32,
+    eps: f32,
+    minus_step_size: f32,
+}
+
+impl HostAdam {
+    fn step(&mut self, learning_rate: f64, max_norm: f64) {
+        self.step += 1;
+        let grads: Vec<Tensor> = self.params.iter().map(Tensor::grad).collect();
+        let mut slots = Vec::with_capacity(self.params.len());
+        for (((p, g), m), v) in self
+            .params
+            .iter()
+            .zip(&grads)
+            .zip(&mut self.exp_avg)
+            .zip(&mut self.exp_avg_sq)
+        {
+            if !g.defined() {
+                continue; // not in the loss's graph: libtorch's Adam skips it too
+            }
+            assert!(
+                p.is_contiguous() && g.is_contiguous() && g.kind() == Kind::Float,
+                "Adam: parameters and gradients must be contiguous f32"
+            );
+            // SAFETY: `p` and `g` are contiguous f32 CPU tensors of `m.len()` elements (the
+            // gradient has its parameter's layout); nothing else reads or writes them while
+            // the slices live (no graph is being built or run), and they are distinct
+            // allocations (a gradient is never its own parameter).
+            let (param, grad) = unsafe {
+                (
+                    std::slice::from_raw_parts_mut(p.data_ptr() as *mut f32, m.len()),
+                    std::slice::from_raw_parts(g.data_ptr() as *const f32, m.len()),
+                )
+            };
+            slots.push(Slot {
+                param,
+                grad,
+                exp_avg: m,
+                exp_avg_sq: v,
+            });
+        }
+        // tch's clip_grad_norm: the norm of all gradients as one vector, a factor only when
+        // it exceeds the bound.
+        let total_norm = slots
+            .iter()
+            .map(|s| s.grad.iter().map(|g| (*g as f64) * (*g as f64)).sum::<f64>())
+            .sum::<f64>()
+            .sqrt();
+        let clip_coef = max_norm / (total_norm + 1e-6);
+        let step = self.step;
+        let bias_correction1 = 1.0 - BETA1.powi(step);
+        let bias_correction2 = 1.0 - BETA2.powi(step);
+        let scalars = StepScalars {
+            clip: if clip_coef < 1.0 { clip_coef as f32 } else { 1.0 },
+            beta1: BETA1 as f32,
+            one_minus_beta1: (1.0 - BETA1) as f32,
+            beta2: BETA2 as f32,
+            one_minus_beta2: (1.0 - BETA2) as f32,
+            bias_correction2_sqrt: bias_correction2.sqrt() as f32,
+            eps: EPS as f32,
+            minus_step_size: (-learning_rate / bias_correction1) as f32,
+        };
+        let elements: usize = slots.iter().map(|s| s.grad.len()).sum();
+        let threads = (tch::get_num_threads().max(1) as usize)
+            .min(elements / ELEMENTS_PER_THREAD)
+            .max(1);
+        if threads == 1 {
+            for slot in slots {
+                update(slot, scalars);
+            }
+            return;
+        }
+        let parts = split(slots, elements.div_ceil(threads));
+        std::thread::scope(|scope| {
+            let mut parts = parts.into_iter();
+            let mine = parts.next();
+            for part in parts {
+                scope.spawn(move || {
+                    crate::flush_denormals_to_zero(); // as on the calling thread
+                    part.into_iter().for_each(|slot| update(slot, scalars));
+                });
+            }
+            mine.into_iter()
+                .flatten()
+                .for_each(|slot| update(slot, scalars));
+        });
+    }
+}
+
+/// Cuts the slots into groups of about `per_part` elements each, splitting tensors as needed.
+fn split(slots: Vec<Slot<'_>>, per_part: usize) -> Vec<Vec<Slot<'_>>> {
+    let mut parts = vec![Vec::new()];
+    let mut room = per_part;
+    for mut slot in slots {
+        while slot.grad.len() > room {
+            let (head, tail) = slot.split_at(room);
+            parts.last_mut().unwrap().push(head);
+            parts.push(Vec::new());
+            room = per_part;
+            slot = tail;
+        }
+        room -= slot.grad.len();
+        parts.last_mut().unwrap().push(slot);
+    }
+    parts
+}
+
+impl<'a> Slot<'a> {
+    fn split_at(self, mid: usize) -> (Slot<'a>, Slot<'a>) {
+        let (p0, p1) = self.param.split_at_mut(mid);
+        let (g0, g1) = self.grad.split_at(mid);
+        let (m0, m1) = self.exp_avg.split_at_mut(mid);
+        let (v0, v1) = self.exp_avg_sq.split_at_mut(mid);
+        (
+            Slot {
+                param: p0,
+                grad: g0,
+                exp_avg: m0,
+                exp_avg_sq: v0,
+            },
+            Slot {
+                param: p1,
+                grad: g1,
+                exp_avg: m1,
+                exp_avg_sq: v1,
+            },
+        )
+    }
+}
+
+/// libtorch's Adam step for each element, in its order of operations (f32, as its kernels):
+/// `m = m b1 + (1 - b1) g`, `v = v b2 + (1 - b2) g g`,
+/// `p = p - step_size m / (sqrt(v) / sqrt(bias_correction2) + eps)`, with `g` clipped first.
+fn update(slot: Slot<'_>, s: StepScalars) {
+    let Slot {
+        param,
+        grad,
+        exp_avg,
+        exp_avg_sq,
+    } = slot;
+    for (((p, g), m), v) in param
+        .iter_mut()
+        .zip(grad)
+        .zip(exp_avg.iter_mut())
+        .zip(exp_avg_sq.iter_mut())
+    {
+        let g = *g * s.clip;
+        *m = *m * s.beta1 + s.one_minus_beta1 * g;
+        *v = *v * s.beta2 + s.one_minus_beta2 * g * g;
+        let denom = v.sqrt() / s.bias_correction2_sqrt + s.eps;
+        *p += s.minus_step_size * *m / denom;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::net::{Mlp, NetConfig};
+    use tch::nn::Module;
+
+    /// Two copies of one network (same initial weights) and a fixed regression batch.
+    fn twins(hidden: Vec<i64>) -> (nn::VarStore, Mlp, nn::VarStore, Mlp, Tensor, Tensor) {
+        let config = net_config(hidden);
+        let (vs_a, net_a) = crate::seeded_init(5, || {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let net = Mlp::new(&vs.root(), 4, 3, &config);
+            (vs, net)
+        });
+        let mut vs_b = nn::VarStore::new(Device::Cpu);
+        let net_b = Mlp::new(&vs_b.root(), 4, 3, &config);
+        vs_b.copy(&vs_a).unwrap();
+        let (input, target) = crate::seeded_init(6, || {
+            (
+                Tensor::randn([64, 4], (Kind::Float, Device::Cpu)),
+                Tensor::randn([64, 3], (Kind::Float, Device::Cpu)) * 3.0,
+            )
+        });
+        (vs_a, net_a, vs_b, net_b, input, target)
+    }
+
+    fn largest_difference(a: &nn::VarStore, b: &nn::VarStore) -> f64 {
+        let b = b.variables();
+        a.variables()
+            .iter()
+            .map(|(name, x)| (x - &b[name]).abs().max().double_value(&[]))
+            .fold(0.0, f64::max)
+    }
+
+    fn copy_of(vs: &nn::VarStore, hidden: Vec<i64>) -> nn::VarStore {
+        let mut copy = nn::VarStore::new(Device::Cpu);
+        let _net = Mlp::new(&copy.root(), 4, 3, &net_config(hidden));
+        copy.copy(vs).unwrap();
+        copy
+    }
+
+    fn net_config(hidden: Vec<i64>) -> NetConfig {
+        NetConfig {
+            hidden,
+            fourier: true,
+        }
+    }
+
+    fn fused_adam_matches_libtorch_adam(max_norm: f64, threads: i32) {
+        // libtorch's thread count is global: a test that changes it while another computes
+        // changes that one's rounding, which Adam's first steps (about lr * sign(g)) turn
+        // into differences of the learning rate's size.
+        static THREAD_COUNT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _only_us = THREAD_COUNT
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        // Over 2^18 parameters, so that two threads split the step.
+        let hidden = vec![600, 400];
+        let (vs_a, net_a, mut vs_b, net_b, input, target) = twins(hidden.clone());
+        let initial = copy_of(&vs_a, hidden);
+        let mut reference = nn::Adam::default().build(&vs_a, 1e-3).unwrap();
+        let mut fused = Adam::new(&vs_b, 1e-3).unwrap();
+        let before = tch::get_num_threads();
+        tch::set_num_threads(threads);
+        // Each step from the same parameters: a free-running pair drifts apart by up to the
+        // learning rate, whatever the implementation, once a last-bit difference flips the sign
+        // of a near-zero gradient (Adam's step is about lr * sign(g) where |g| >> eps).
+        let mut worst = 0f64;
+        for _ in 0..50 {
+            let loss_a = (net_a.forward(&input) - &target).square().mean(Kind::Float);
+            reference.backward_step_clip_norm(&loss_a, max_norm);
+            let loss_b = (net_b.forward(&input) - &target).square().mean(Kind::Float);
+            fused.backward_step_clip_norm(&loss_b, max_norm);
+            worst = worst.max(largest_difference(&vs_a, &vs_b));
+            vs_b.copy(&vs_a).unwrap();
+        }
+        tch::set_num_threads(before);
+        let moved = largest_difference(&vs_a, &initial);
+        assert!(moved > 1e-2, "the steps moved the parameters by {moved}");
+        assert!(
+            worst < 1e-6,
+            "a step's parameters differ by up to {worst}"
+        );
+    }
+
+    #[test]
+    fn the_fused_adam_takes_the_same_steps_as_libtorch_adam() {
+        fused_adam_matches_libtorch_adam(1e9, 1);
+    }
+
+    #[test]
+    fn the_fused_adam_clips_the_gradient_norm_as_tch_does() {
+        // The loss's gradient norm is far above 0.1 for every step: clipping is active.
+        fused_adam_matches_libtorch_adam(0.1, 1);
+    }
+
+    #[test]
+    fn the_fused_adam_takes_the_same_steps_when_split_across_threads() {
+        fused_adam_matches_libtorch_adam(0.1, 2);
+    }
+}
