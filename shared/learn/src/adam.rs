@@ -51,7 +51,11 @@ impl Adam {
             let params = vs.trainable_variables();
             let mut releaser = tch::COptimizer::sgd(0.0, 0.0, 0.0, 0.0, false)?;
             for p in &params {
-                anyhow::ensure!(p.kind() == Kind::Float, "Adam: a parameter of {:?}", p.kind());
+                anyhow::ensure!(
+                    p.kind() == Kind::Float,
+                    "Adam: a parameter of {:?}",
+                    p.kind()
+                );
                 releaser.add_parameters(p, 0)?;
             }
             let zeros = |p: &Tensor| vec![0f32; p.numel()];
@@ -146,7 +150,7 @@ impl HostAdam {
         // it exceeds the bound.
         let total_norm = slots
             .iter()
-            .map(|s| s.grad.iter().map(|g| (*g as f64) * (*g as f64)).sum::<f64>())
+            .map(|s| sum_of_squares(s.grad))
             .sum::<f64>()
             .sqrt();
         let clip_coef = max_norm / (total_norm + 1e-6);
@@ -154,7 +158,11 @@ impl HostAdam {
         let bias_correction1 = 1.0 - BETA1.powi(step);
         let bias_correction2 = 1.0 - BETA2.powi(step);
         let scalars = StepScalars {
-            clip: if clip_coef < 1.0 { clip_coef as f32 } else { 1.0 },
+            clip: if clip_coef < 1.0 {
+                clip_coef as f32
+            } else {
+                1.0
+            },
             beta1: BETA1 as f32,
             one_minus_beta1: (1.0 - BETA1) as f32,
             beta2: BETA2 as f32,
@@ -231,27 +239,70 @@ impl<'a> Slot<'a> {
     }
 }
 
+/// Sum of `x^2` in f64, over independent lanes so that it vectorizes (one running sum would
+/// wait on each addition).
+fn sum_of_squares(values: &[f32]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: this CPU has AVX2 (checked just above).
+        return unsafe { sum_of_squares_avx2(values) };
+    }
+    sum_of_squares_portable(values)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sum_of_squares_avx2(values: &[f32]) -> f64 {
+    sum_of_squares_portable(values)
+}
+
+#[inline(always)]
+fn sum_of_squares_portable(values: &[f32]) -> f64 {
+    const LANES: usize = 16;
+    let mut lanes = [0f64; LANES];
+    let chunks = values.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for chunk in chunks {
+        for (lane, x) in lanes.iter_mut().zip(chunk) {
+            *lane += (*x as f64) * (*x as f64);
+        }
+    }
+    lanes.iter().sum::<f64>() + rest.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>()
+}
+
 /// libtorch's Adam step for each element, in its order of operations (f32, as its kernels):
 /// `m = m b1 + (1 - b1) g`, `v = v b2 + (1 - b2) g g`,
 /// `p = p - step_size m / (sqrt(v) / sqrt(bias_correction2) + eps)`, with `g` clipped first.
+/// Built for AVX2 where the CPU has it: twice the lanes of the baseline target's SSE2, the
+/// same results (Rust fuses no multiply-add unless asked).
 fn update(slot: Slot<'_>, s: StepScalars) {
-    let Slot {
-        param,
-        grad,
-        exp_avg,
-        exp_avg_sq,
-    } = slot;
-    for (((p, g), m), v) in param
-        .iter_mut()
-        .zip(grad)
-        .zip(exp_avg.iter_mut())
-        .zip(exp_avg_sq.iter_mut())
-    {
-        let g = *g * s.clip;
-        *m = *m * s.beta1 + s.one_minus_beta1 * g;
-        *v = *v * s.beta2 + s.one_minus_beta2 * g * g;
-        let denom = v.sqrt() / s.bias_correction2_sqrt + s.eps;
-        *p += s.minus_step_size * *m / denom;
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: this CPU has AVX2 (checked just above).
+        return unsafe { update_avx2(slot, s) };
+    }
+    update_portable(slot, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn update_avx2(slot: Slot<'_>, s: StepScalars) {
+    update_portable(slot, s)
+}
+
+#[inline(always)]
+fn update_portable(slot: Slot<'_>, s: StepScalars) {
+    let n = slot.param.len();
+    // Equal lengths up front, so that the loop has no bounds checks and vectorizes.
+    let (param, grad) = (slot.param, &slot.grad[..n]);
+    let (exp_avg, exp_avg_sq) = (&mut slot.exp_avg[..n], &mut slot.exp_avg_sq[..n]);
+    for i in 0..n {
+        let g = grad[i] * s.clip;
+        let m = exp_avg[i] * s.beta1 + s.one_minus_beta1 * g;
+        let v = exp_avg_sq[i] * s.beta2 + s.one_minus_beta2 * g * g;
+        exp_avg[i] = m;
+        exp_avg_sq[i] = v;
+        param[i] += s.minus_step_size * m / (v.sqrt() / s.bias_correction2_sqrt + s.eps);
     }
 }
 
@@ -334,10 +385,7 @@ mod tests {
         tch::set_num_threads(before);
         let moved = largest_difference(&vs_a, &initial);
         assert!(moved > 1e-2, "the steps moved the parameters by {moved}");
-        assert!(
-            worst < 1e-6,
-            "a step's parameters differ by up to {worst}"
-        );
+        assert!(worst < 1e-6, "a step's parameters differ by up to {worst}");
     }
 
     #[test]
