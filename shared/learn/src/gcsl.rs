@@ -5,6 +5,7 @@
 //! `g = goal_of(s_t2)`. The policy is fit by cross-entropy on such relabelled triples.
 
 use crate::adam::Adam;
+use crate::net::{state_goal_input, HostTensor};
 use crate::policy::Policy;
 use huge_protocol::Trajectory;
 use rand::Rng;
@@ -132,6 +133,9 @@ pub struct GcslLearner {
     settings: GcslSettings,
     goal_range: Range<usize>,
     batch: RelabelledBatch,
+    /// The batch's rows and actions as tensors, refilled in place each update.
+    input: HostTensor,
+    targets: HostTensor,
     pub updates: u64,
 }
 
@@ -148,6 +152,8 @@ impl GcslLearner {
             settings,
             goal_range,
             batch: RelabelledBatch::default(),
+            input: HostTensor::default(),
+            targets: HostTensor::default(),
             updates: 0,
         })
     }
@@ -164,19 +170,34 @@ impl GcslLearner {
         if self.batch.is_empty() {
             return None;
         }
-        let loss = self.loss(&self.batch);
+        let loss = relabelled_loss(
+            &self.policy,
+            &self.batch,
+            &mut self.input,
+            &mut self.targets,
+        );
         self.optimizer
             .backward_step_clip_norm(&loss, self.settings.max_grad_norm);
         self.updates += 1;
         Some(loss.double_value(&[]) as f32)
     }
 
-    /// Cross-entropy of the policy on a batch (no step taken).
-    pub fn loss(&self, batch: &RelabelledBatch) -> Tensor {
-        let (obs_dim, goal_dim) = self.policy.dims();
-        let input = crate::net::state_goal_input(&batch.states, &batch.goals, obs_dim, goal_dim);
-        self.policy.loss(&input, &batch.actions)
+    /// Cross-entropy of the policy on a batch (no step taken; its tensors are the learner's
+    /// own, so read the value before the next update).
+    pub fn loss(&mut self, batch: &RelabelledBatch) -> Tensor {
+        relabelled_loss(&self.policy, batch, &mut self.input, &mut self.targets)
     }
+}
+
+fn relabelled_loss(
+    policy: &Policy,
+    batch: &RelabelledBatch,
+    input: &mut HostTensor,
+    targets: &mut HostTensor,
+) -> Tensor {
+    let (obs_dim, goal_dim) = policy.dims();
+    let input = state_goal_input(&batch.states, &batch.goals, obs_dim, goal_dim, input);
+    policy.loss(input, &batch.actions, targets)
 }
 
 #[cfg(test)]

@@ -105,13 +105,63 @@ impl Module for Mlp {
     }
 }
 
-/// Concatenates state and goal rows into one `[batch, obs + goal]` input tensor.
-pub fn state_goal_input(states: &[f32], goals: &[f32], obs_dim: usize, goal_dim: usize) -> Tensor {
+/// A CPU tensor kept between steps and rewritten in place, so that a training step's inputs
+/// cost no tensor allocation (a new tensor only when the shape or the element type changes).
+///
+/// Rewriting changes every handle to the tensor: a graph built on the old contents must be
+/// finished (its backward run, or only its value read) before the next fill.
+#[derive(Default)]
+pub struct HostTensor {
+    tensor: Option<Tensor>,
+    shape: Vec<i64>,
+}
+
+impl HostTensor {
+    /// Shapes the tensor as `shape` of `T` and lets `fill` write every element.
+    pub fn fill<T: tch::kind::Element>(
+        &mut self,
+        shape: &[i64],
+        fill: impl FnOnce(&mut [T]),
+    ) -> &Tensor {
+        let reusable = matches!(&self.tensor, Some(t) if t.kind() == T::KIND)
+            && self.shape.as_slice() == shape;
+        if !reusable {
+            self.tensor = Some(Tensor::empty(shape, (T::KIND, tch::Device::Cpu)));
+            self.shape.clear();
+            self.shape.extend_from_slice(shape);
+        }
+        let tensor = self.tensor.as_ref().expect("shaped just above");
+        // SAFETY: the tensor was created here, contiguous on the CPU, with elements of `T`
+        // (T::KIND), `numel` of them; no other code writes it, and none reads it while
+        // `fill` runs (see the type's doc).
+        let data =
+            unsafe { std::slice::from_raw_parts_mut(tensor.data_ptr() as *mut T, tensor.numel()) };
+        fill(data);
+        tensor
+    }
+}
+
+/// State and goal rows side by side, `[batch, obs + goal]`, written into `into`.
+pub fn state_goal_input<'a>(
+    states: &[f32],
+    goals: &[f32],
+    obs_dim: usize,
+    goal_dim: usize,
+    into: &'a mut HostTensor,
+) -> &'a Tensor {
     let batch = states.len() / obs_dim;
     debug_assert_eq!(goals.len(), batch * goal_dim);
-    let s = Tensor::from_slice(states).view([batch as i64, obs_dim as i64]);
-    let g = Tensor::from_slice(goals).view([batch as i64, goal_dim as i64]);
-    Tensor::cat(&[s, g], 1)
+    let width = obs_dim + goal_dim;
+    into.fill::<f32>(&[batch as i64, width as i64], |rows| {
+        for ((row, state), goal) in rows
+            .chunks_exact_mut(width)
+            .zip(states.chunks_exact(obs_dim))
+            .zip(goals.chunks_exact(goal_dim))
+        {
+            row[..obs_dim].copy_from_slice(state);
+            row[obs_dim..].copy_from_slice(goal);
+        }
+    })
 }
 
 #[cfg(test)]
@@ -152,6 +202,24 @@ mod tests {
         let manual = ((x.matmul(&f.weight.tr()) + &f.bias) * std::f64::consts::PI).sin();
         assert!(y.allclose(&manual, 1e-6, 1e-6, false));
         assert!(y.abs().max().double_value(&[]) <= 1.0);
+    }
+
+    #[test]
+    fn a_state_goal_input_puts_each_state_beside_its_goal_and_reuses_its_tensor() {
+        let mut buffer = HostTensor::default();
+        let first = state_goal_input(&[1., 2., 3., 4.], &[5., 6.], 2, 1, &mut buffer);
+        assert_eq!(first.size(), vec![2, 3]);
+        let rows: Vec<f32> = Vec::try_from(first.view([-1])).unwrap();
+        assert_eq!(rows, vec![1., 2., 5., 3., 4., 6.]);
+        let address = first.data_ptr();
+        let again = state_goal_input(&[7., 8., 9., 10.], &[11., 12.], 2, 1, &mut buffer);
+        assert_eq!(
+            again.data_ptr(),
+            address,
+            "the same shape reuses the tensor"
+        );
+        let rows: Vec<f32> = Vec::try_from(again.view([-1])).unwrap();
+        assert_eq!(rows, vec![7., 8., 11., 9., 10., 12.]);
     }
 
     #[test]

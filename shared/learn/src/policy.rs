@@ -1,7 +1,7 @@
 //! The goal-conditioned policy pi(a | s, g) that GCSL trains: a categorical over discrete
 //! actions, a tanh-Gaussian (or a mixture of them) over box actions.
 
-use crate::net::{Mlp, NetConfig};
+use crate::net::{HostTensor, Mlp, NetConfig};
 use rand::Rng;
 use tch::nn::{self, Module};
 use tch::Tensor;
@@ -205,6 +205,9 @@ pub struct ContinuousPolicy {
     components: usize,
     low: Vec<f32>,
     high: Vec<f32>,
+    /// The bounds again, as tensors on the policy's device, for the likelihood.
+    low_tensor: Tensor,
+    high_tensor: Tensor,
 }
 
 impl ContinuousPolicy {
@@ -234,7 +237,10 @@ impl ContinuousPolicy {
             outputs as i64,
             config,
         );
+        let device = vs.device();
         ContinuousPolicy {
+            low_tensor: Tensor::from_slice(&low).to_device(device),
+            high_tensor: Tensor::from_slice(&high).to_device(device),
             vs,
             net,
             obs_dim,
@@ -332,10 +338,8 @@ impl ContinuousPolicy {
     /// Mean negative log-likelihood of stored actions `[batch, action_dim]` (env units) under
     /// the policy, up to the tanh Jacobian, which does not depend on the parameters.
     pub fn nll(&self, input: &Tensor, actions: &Tensor) -> Tensor {
-        let device = self.vs.device();
-        let low = Tensor::from_slice(&self.low).to_device(device);
-        let high = Tensor::from_slice(&self.high).to_device(device);
-        let y = ((actions.to_device(device) - &low) / (&high - &low) * 2.0 - 1.0)
+        let (low, high) = (&self.low_tensor, &self.high_tensor);
+        let y = ((actions.to_device(self.vs.device()) - low) / (high - low) * 2.0 - 1.0)
             .clamp(-TANH_EDGE, TANH_EDGE);
         let u = y.atanh().unsqueeze(1);
         let (log_w, mean, log_std) = self.forward(input);
@@ -453,19 +457,27 @@ impl Policy {
 
     /// The supervised GCSL loss on relabelled `(state, goal) -> action` rows: cross-entropy
     /// for discrete actions, the tanh-Gaussian (mixture) negative log-likelihood for box actions.
-    pub fn loss(&self, input: &Tensor, actions: &[f32]) -> Tensor {
+    /// The stored actions go through `targets`, a tensor kept by the caller between steps.
+    pub fn loss(&self, input: &Tensor, actions: &[f32], targets: &mut HostTensor) -> Tensor {
         match self {
             Policy::Discrete(p) => {
-                let targets: Vec<i64> = actions.iter().map(|a| *a as i64).collect();
-                let targets = Tensor::from_slice(&targets).to_device(p.vs.device());
+                let batch = actions.len() as i64;
+                let targets = targets.fill::<i64>(&[batch], |t| {
+                    for (t, a) in t.iter_mut().zip(actions) {
+                        *t = *a as i64;
+                    }
+                });
                 p.forward(input)
                     .log_softmax(-1, tch::Kind::Float)
-                    .nll_loss(&targets)
+                    .nll_loss(&targets.to_device(p.vs.device()))
             }
             Policy::Continuous(p) => {
-                let batch = actions.len() / p.action_dim();
-                let a = Tensor::from_slice(actions).view([batch as i64, p.action_dim() as i64]);
-                p.nll(input, &a)
+                let (batch, dim) = (
+                    (actions.len() / p.action_dim()) as i64,
+                    p.action_dim() as i64,
+                );
+                let a = targets.fill::<f32>(&[batch, dim], |a| a.copy_from_slice(actions));
+                p.nll(input, a)
             }
         }
     }

@@ -5,7 +5,7 @@
 //! samples the commanded goal from softmax(f).
 
 use crate::adam::Adam;
-use crate::net::{state_goal_input, Mlp, NetConfig};
+use crate::net::{state_goal_input, HostTensor, Mlp, NetConfig};
 use rand::Rng;
 use std::collections::VecDeque;
 use tch::nn::{self, Module};
@@ -16,7 +16,9 @@ pub struct GoalSelector {
     net: Mlp,
     pub obs_dim: usize,
     pub goal_dim: usize,
+    /// Scoring's goal rows and input, kept between calls.
     goals: Vec<f32>,
+    input: HostTensor,
 }
 
 impl GoalSelector {
@@ -29,6 +31,7 @@ impl GoalSelector {
             obs_dim,
             goal_dim,
             goals: Vec::new(),
+            input: HostTensor::default(),
         }
     }
 
@@ -47,11 +50,19 @@ impl GoalSelector {
             self.goals.extend_from_slice(goal);
         }
         out.resize(n, 0.0);
+        let input = state_goal_input(
+            states,
+            &self.goals,
+            self.obs_dim,
+            self.goal_dim,
+            &mut self.input,
+        );
         tch::no_grad(|| {
-            let input = state_goal_input(states, &self.goals, self.obs_dim, self.goal_dim);
-            self.forward(&input)
-                .to_device(tch::Device::Cpu)
-                .copy_data(out, n);
+            let scores = self
+                .net
+                .forward(&input.to_device(self.vs.device()))
+                .squeeze_dim(-1);
+            scores.to_device(tch::Device::Cpu).copy_data(out, n);
         });
     }
 }
@@ -105,7 +116,63 @@ pub struct SelectorTrainer {
     settings: SelectorSettings,
     train: VecDeque<Comparison>,
     validation: VecDeque<Comparison>,
+    /// A step's minibatch, kept between steps: left rows then right rows, their goals, and
+    /// whether the left one is closer.
+    pairs: PairBatch,
+    picks: Vec<usize>,
     pub rounds: u64,
+}
+
+/// Comparisons as one network input: the left states' rows, then the right states' rows
+/// (one forward for both sides), each beside its goal.
+#[derive(Default)]
+struct PairBatch {
+    states: Vec<f32>,
+    goals: Vec<f32>,
+    input: HostTensor,
+    left_closer: HostTensor,
+}
+
+impl PairBatch {
+    /// Scores `[2 n]` of the `n` comparisons (left ones first) and the labels `[n]`.
+    fn scores<'a>(
+        &mut self,
+        selector: &GoalSelector,
+        comparisons: impl Iterator<Item = &'a Comparison> + Clone,
+    ) -> (Tensor, &Tensor) {
+        self.states.clear();
+        self.goals.clear();
+        for side in [Side::Left, Side::Right] {
+            for c in comparisons.clone() {
+                self.states.extend_from_slice(match side {
+                    Side::Left => &c.left,
+                    Side::Right => &c.right,
+                });
+                self.goals.extend_from_slice(&c.goal);
+            }
+        }
+        let s = selector;
+        let input = state_goal_input(
+            &self.states,
+            &self.goals,
+            s.obs_dim,
+            s.goal_dim,
+            &mut self.input,
+        );
+        let n = (self.states.len() / s.obs_dim / 2) as i64;
+        let labels = self.left_closer.fill::<i64>(&[n], |labels| {
+            for (label, c) in labels.iter_mut().zip(comparisons) {
+                *label = c.left_closer as i64;
+            }
+        });
+        (s.forward(input), labels)
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Side {
+    Left,
+    Right,
 }
 
 impl SelectorTrainer {
@@ -117,6 +184,8 @@ impl SelectorTrainer {
             settings,
             train: VecDeque::new(),
             validation: VecDeque::new(),
+            pairs: PairBatch::default(),
+            picks: Vec::new(),
             rounds: 0,
         })
     }
@@ -173,10 +242,13 @@ impl SelectorTrainer {
         }
         let mut loss_sum = 0.0;
         for _ in 0..self.settings.steps_per_round {
-            let picks: Vec<usize> = (0..self.settings.batch_size)
-                .map(|_| rng.gen_range(0..self.train.len()))
-                .collect();
-            let loss = self.batch_loss(picks.iter().map(|&i| &self.train[i]));
+            let train = &self.train;
+            self.picks.clear();
+            self.picks
+                .extend((0..self.settings.batch_size).map(|_| rng.gen_range(0..train.len())));
+            let minibatch = self.picks.iter().map(|&i| &train[i]);
+            let (scores, left_closer) = self.pairs.scores(&self.selector, minibatch);
+            let loss = pair_loss(&scores, left_closer, self.picks.len() as i64);
             self.optimizer
                 .backward_step_clip_norm(&loss, self.settings.max_grad_norm);
             loss_sum += loss.double_value(&[]);
@@ -189,39 +261,18 @@ impl SelectorTrainer {
         }
     }
 
-    fn batch_loss<'a>(&self, batch: impl Iterator<Item = &'a Comparison>) -> Tensor {
-        let (mut left, mut right, mut goals, mut target) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for c in batch {
-            left.extend_from_slice(&c.left);
-            right.extend_from_slice(&c.right);
-            goals.extend_from_slice(&c.goal);
-            target.push(c.left_closer as i64);
-        }
-        let s = &self.selector;
-        let f_left = s.forward(&state_goal_input(&left, &goals, s.obs_dim, s.goal_dim));
-        let f_right = s.forward(&state_goal_input(&right, &goals, s.obs_dim, s.goal_dim));
-        bradley_terry_loss(&f_left, &f_right, &Tensor::from_slice(&target))
-    }
-
     /// Share of held-out comparisons the selector orders the same way as the labeller.
     pub fn validation_accuracy(&self) -> Option<f32> {
         if self.validation.is_empty() {
             return None;
         }
-        let s = &self.selector;
-        let (mut left, mut right, mut goals) = (Vec::new(), Vec::new(), Vec::new());
-        for c in &self.validation {
-            left.extend_from_slice(&c.left);
-            right.extend_from_slice(&c.right);
-            goals.extend_from_slice(&c.goal);
-        }
         let correct = tch::no_grad(|| {
-            let f_left = s.forward(&state_goal_input(&left, &goals, s.obs_dim, s.goal_dim));
-            let f_right = s.forward(&state_goal_input(&right, &goals, s.obs_dim, s.goal_dim));
+            let mut pairs = PairBatch::default();
+            let (scores, _) = pairs.scores(&self.selector, self.validation.iter());
+            let n = self.validation.len() as i64;
+            let says_left = scores.narrow(0, 0, n).gt_tensor(&scores.narrow(0, n, n));
             let says_left: Vec<bool> =
-                Vec::try_from(f_left.gt_tensor(&f_right).to_device(tch::Device::Cpu))
-                    .unwrap_or_default();
+                Vec::try_from(says_left.to_device(tch::Device::Cpu)).unwrap_or_default();
             says_left
                 .iter()
                 .zip(&self.validation)
@@ -230,6 +281,15 @@ impl SelectorTrainer {
         });
         Some(correct as f32 / self.validation.len() as f32)
     }
+}
+
+/// The Bradley-Terry loss of scores `[2 n]` (left ones first) against `[n]` labels.
+fn pair_loss(scores: &Tensor, left_closer: &Tensor, n: i64) -> Tensor {
+    bradley_terry_loss(
+        &scores.narrow(0, 0, n),
+        &scores.narrow(0, n, n),
+        left_closer,
+    )
 }
 
 #[cfg(test)]
