@@ -11,10 +11,6 @@
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
-/// Elements below which a step is not worth splitting across threads (a thread start costs
-/// about as much as updating this many).
-const ELEMENTS_PER_THREAD: usize = 1 << 17;
-
 /// Adam's defaults, as in libtorch and the paper's PyTorch code.
 const BETA1: f64 = 0.9;
 const BETA2: f64 = 0.999;
@@ -171,71 +167,12 @@ impl HostAdam {
             eps: EPS as f32,
             minus_step_size: (-learning_rate / bias_correction1) as f32,
         };
-        let elements: usize = slots.iter().map(|s| s.grad.len()).sum();
-        let threads = (tch::get_num_threads().max(1) as usize)
-            .min(elements / ELEMENTS_PER_THREAD)
-            .max(1);
-        if threads == 1 {
-            for slot in slots {
-                update(slot, scalars);
-            }
-            return;
+        // On the calling thread only (the actors run libtorch on one thread anyway): a thread
+        // of our own would compete for a core with libtorch's OpenMP workers, which spin a
+        // while after each parallel kernel, on a machine of 2 cores.
+        for slot in slots {
+            update(slot, scalars);
         }
-        let parts = split(slots, elements.div_ceil(threads));
-        std::thread::scope(|scope| {
-            let mut parts = parts.into_iter();
-            let mine = parts.next();
-            for part in parts {
-                scope.spawn(move || {
-                    crate::flush_denormals_to_zero(); // as on the calling thread
-                    part.into_iter().for_each(|slot| update(slot, scalars));
-                });
-            }
-            mine.into_iter()
-                .flatten()
-                .for_each(|slot| update(slot, scalars));
-        });
-    }
-}
-
-/// Cuts the slots into groups of about `per_part` elements each, splitting tensors as needed.
-fn split(slots: Vec<Slot<'_>>, per_part: usize) -> Vec<Vec<Slot<'_>>> {
-    let mut parts = vec![Vec::new()];
-    let mut room = per_part;
-    for mut slot in slots {
-        while slot.grad.len() > room {
-            let (head, tail) = slot.split_at(room);
-            parts.last_mut().unwrap().push(head);
-            parts.push(Vec::new());
-            room = per_part;
-            slot = tail;
-        }
-        room -= slot.grad.len();
-        parts.last_mut().unwrap().push(slot);
-    }
-    parts
-}
-
-impl<'a> Slot<'a> {
-    fn split_at(self, mid: usize) -> (Slot<'a>, Slot<'a>) {
-        let (p0, p1) = self.param.split_at_mut(mid);
-        let (g0, g1) = self.grad.split_at(mid);
-        let (m0, m1) = self.exp_avg.split_at_mut(mid);
-        let (v0, v1) = self.exp_avg_sq.split_at_mut(mid);
-        (
-            Slot {
-                param: p0,
-                grad: g0,
-                exp_avg: m0,
-                exp_avg_sq: v0,
-            },
-            Slot {
-                param: p1,
-                grad: g1,
-                exp_avg: m1,
-                exp_avg_sq: v1,
-            },
-        )
     }
 }
 
@@ -362,7 +299,7 @@ mod tests {
         let _only_us = THREAD_COUNT
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner());
-        // Over 2^18 parameters, so that two threads split the step.
+        // Some 340k parameters: every layer large enough for libtorch to split its kernels.
         let hidden = vec![600, 400];
         let (vs_a, net_a, mut vs_b, net_b, input, target) = twins(hidden.clone());
         let initial = copy_of(&vs_a, hidden);
@@ -400,7 +337,7 @@ mod tests {
     }
 
     #[test]
-    fn the_fused_adam_takes_the_same_steps_when_split_across_threads() {
+    fn the_fused_adam_takes_the_same_steps_when_libtorch_runs_on_two_threads() {
         fused_adam_matches_libtorch_adam(0.1, 2);
     }
 }
