@@ -35,6 +35,8 @@ struct HostAdam {
     exp_avg: Vec<Vec<f32>>,
     exp_avg_sq: Vec<Vec<f32>>,
     step: i32,
+    /// The current gradients' handles, refilled each step.
+    grads: Vec<Tensor>,
     /// libtorch's own optimizer object, only to release the gradients before a backward
     /// (tch has no other way to set a gradient to none). Released gradients are taken over
     /// by the next backward instead of accumulated into: no zeroing pass, no add pass.
@@ -58,6 +60,7 @@ impl Adam {
             State::Host(HostAdam {
                 exp_avg: params.iter().map(zeros).collect(),
                 exp_avg_sq: params.iter().map(zeros).collect(),
+                grads: Vec::with_capacity(params.len()),
                 params,
                 step: 0,
                 releaser,
@@ -109,44 +112,25 @@ struct StepScalars {
 impl HostAdam {
     fn step(&mut self, learning_rate: f64, max_norm: f64) {
         self.step += 1;
-        let grads: Vec<Tensor> = self.params.iter().map(Tensor::grad).collect();
-        let mut slots = Vec::with_capacity(self.params.len());
-        for (((p, g), m), v) in self
-            .params
-            .iter()
-            .zip(&grads)
-            .zip(&mut self.exp_avg)
-            .zip(&mut self.exp_avg_sq)
-        {
-            if !g.defined() {
-                continue; // not in the loss's graph: libtorch's Adam skips it too
-            }
+        // The gradients' handles, into a vector kept between steps (the backward made new
+        // gradient tensors).
+        self.grads.clear();
+        self.grads.extend(self.params.iter().map(Tensor::grad));
+        for (p, g) in self.params.iter().zip(&self.grads) {
             assert!(
-                p.is_contiguous() && g.is_contiguous() && g.kind() == Kind::Float,
+                !g.defined() || (p.is_contiguous() && g.is_contiguous() && g.kind() == Kind::Float),
                 "Adam: parameters and gradients must be contiguous f32"
             );
-            // SAFETY: `p` and `g` are contiguous f32 CPU tensors of `m.len()` elements (the
-            // gradient has its parameter's layout); nothing else reads or writes them while
-            // the slices live (no graph is being built or run), and they are distinct
-            // allocations (a gradient is never its own parameter).
-            let (param, grad) = unsafe {
-                (
-                    std::slice::from_raw_parts_mut(p.data_ptr() as *mut f32, m.len()),
-                    std::slice::from_raw_parts(g.data_ptr() as *const f32, m.len()),
-                )
-            };
-            slots.push(Slot {
-                param,
-                grad,
-                exp_avg: m,
-                exp_avg_sq: v,
-            });
         }
         // tch's clip_grad_norm: the norm of all gradients as one vector, a factor only when
         // it exceeds the bound.
-        let total_norm = slots
+        let total_norm = self
+            .grads
             .iter()
-            .map(|s| sum_of_squares(s.grad))
+            .zip(&self.exp_avg)
+            .filter(|(g, _)| g.defined())
+            // SAFETY: a contiguous f32 gradient (checked above) of its parameter's length.
+            .map(|(g, m)| sum_of_squares(unsafe { host_elements(g, m.len()) }))
             .sum::<f64>()
             .sqrt();
         let clip_coef = max_norm / (total_norm + 1e-6);
@@ -170,10 +154,47 @@ impl HostAdam {
         // On the calling thread only (the actors run libtorch on one thread anyway): a thread
         // of our own would compete for a core with libtorch's OpenMP workers, which spin a
         // while after each parallel kernel, on a machine of 2 cores.
-        for slot in slots {
+        for (((p, g), m), v) in self
+            .params
+            .iter()
+            .zip(&self.grads)
+            .zip(&mut self.exp_avg)
+            .zip(&mut self.exp_avg_sq)
+        {
+            if !g.defined() {
+                continue; // not in the loss's graph: libtorch's Adam skips it too
+            }
+            // SAFETY: contiguous f32 tensors (checked above) of `m.len()` elements (a gradient
+            // has its parameter's layout); nothing else touches them while the slices live (no
+            // graph is being built or run), and a gradient is never its own parameter.
+            let slot = unsafe {
+                Slot {
+                    param: host_elements_mut(p, m.len()),
+                    grad: host_elements(g, m.len()),
+                    exp_avg: m,
+                    exp_avg_sq: v,
+                }
+            };
             update(slot, scalars);
         }
     }
+}
+
+/// The elements of a contiguous f32 CPU tensor of `len` elements.
+///
+/// # Safety
+/// `tensor` must be such a tensor, and nothing may write it while the slice lives.
+unsafe fn host_elements(tensor: &Tensor, len: usize) -> &[f32] {
+    std::slice::from_raw_parts(tensor.data_ptr() as *const f32, len)
+}
+
+/// As [`host_elements`], writable.
+///
+/// # Safety
+/// As [`host_elements`], and nothing else may read it either while the slice lives.
+#[allow(clippy::mut_from_ref)] // the tensor's memory is libtorch's, not the handle's
+unsafe fn host_elements_mut(tensor: &Tensor, len: usize) -> &mut [f32] {
+    std::slice::from_raw_parts_mut(tensor.data_ptr() as *mut f32, len)
 }
 
 /// Sum of `x^2` in f64, over independent lanes so that it vectorizes (one running sum would
