@@ -97,7 +97,7 @@ pub fn run_pipeline(
     let mut rows = Vec::new();
     // The run's totals at the latest tick: what the summary reports, also past the last
     // evaluation (a budget spent, a failure, Ctrl-C).
-    let (mut env_steps, mut episodes, mut labels) = (0u64, 0u64, 0u64);
+    let mut last_totals = Totals::default();
     let (mut interrupted, mut failure) = (false, None);
     let mut cleanup_due = false;
     let p = &config.pipeline;
@@ -144,7 +144,6 @@ pub fn run_pipeline(
 
         // Metrics: each evaluation record becomes a row with the run's totals.
         let totals = Totals::of(&statuses, config);
-        (env_steps, episodes, labels) = (totals.env_steps, totals.episodes, totals.labels);
         while let Some(e) = evals.receive()? {
             let row = MetricsRow {
                 timesteps: totals.env_steps,
@@ -163,7 +162,9 @@ pub fn run_pipeline(
                 break 'supervise;
             }
         }
-        if totals.charged >= config.run.timesteps || failure.is_some() {
+        let spent = totals.charged >= config.run.timesteps;
+        last_totals = totals;
+        if spent || failure.is_some() {
             break;
         }
         if stop.load(Ordering::Relaxed) {
@@ -185,9 +186,9 @@ pub fn run_pipeline(
         &rows,
         config.run.success_threshold,
     );
-    summary.timesteps = summary.timesteps.max(env_steps);
-    summary.episodes = summary.episodes.max(episodes);
-    summary.labels = summary.labels.max(labels);
+    summary.timesteps = summary.timesteps.max(last_totals.env_steps);
+    summary.episodes = summary.episodes.max(last_totals.episodes);
+    summary.labels = summary.labels.max(last_totals.labels);
     summary.wall_s = started.elapsed().as_secs_f64();
     // A failed run is summed up too: what it had reached, and why it ended.
     summary.failure = failure;
@@ -217,6 +218,7 @@ pub fn run_pipeline(
 }
 
 /// The run's totals, summed over the actors' latest status files.
+#[derive(Default)]
 struct Totals {
     env_steps: u64,
     episodes: u64,

@@ -14,7 +14,8 @@ use crate::net::{Mlp, NetConfig};
 use crate::policy::{sample_softmax, ActionKind};
 use huge_config::PpoConfig;
 use rand::Rng;
-use tch::nn::{self, Module, OptimizerConfig};
+use crate::adam::Adam;
+use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 /// Generalised advantage estimates and the value targets (returns) of one rollout.
@@ -204,7 +205,7 @@ pub struct UpdateStats {
 pub struct Ppo {
     pub net: ActorCritic,
     settings: PpoConfig,
-    optimizer: nn::Optimizer,
+    optimizer: Adam,
     action_dim: usize,
     inputs: Vec<f32>,
     actions: Vec<f32>,
@@ -217,12 +218,9 @@ pub struct Ppo {
 impl Ppo {
     pub fn new(obs_dim: usize, goal_dim: usize, kind: &ActionKind, settings: &PpoConfig) -> Self {
         let net = ActorCritic::new(obs_dim, goal_dim, kind, settings);
-        let optimizer = nn::Adam {
-            eps: 1e-5,
-            ..Default::default()
-        }
-        .build(&net.vs, settings.learning_rate)
-        .expect("Adam over the actor-critic's variables");
+        // The project's one Adam (CleanRL's eps is 1e-5, libtorch's and this one's 1e-8).
+        let optimizer =
+            Adam::new(&net.vs, settings.learning_rate).expect("Adam over the actor-critic");
         let n = settings.steps_per_update;
         Ppo {
             net,
@@ -313,10 +311,7 @@ impl Ppo {
                 let entropy = entropy.mean(Kind::Float);
                 let loss =
                     &policy_loss - &entropy * s.entropy_coef + &value_loss * s.value_coef;
-                self.optimizer.zero_grad();
-                loss.backward();
-                self.optimizer.clip_grad_norm(s.max_grad_norm);
-                self.optimizer.step();
+                self.optimizer.backward_step_clip_norm(&loss, s.max_grad_norm);
                 stats.policy_loss = policy_loss.double_value(&[]);
                 stats.value_loss = value_loss.double_value(&[]);
                 stats.entropy = entropy.double_value(&[]);
