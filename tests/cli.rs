@@ -65,11 +65,19 @@ fn a_ppo_run_without_lockstep_is_refused_before_anything_is_written() {
     let dir = tempfile::tempdir().unwrap();
     let config = paper_config();
     let (code, stderr) = huge(
-        &["run", config.to_str().unwrap(), "--set", "run.algorithm=ppo_dense"],
+        &[
+            "run",
+            config.to_str().unwrap(),
+            "--set",
+            "run.algorithm=ppo_dense",
+        ],
         dir.path(),
     );
     assert_ne!(code, 0, "{stderr}");
-    assert!(stderr.contains("ppo_dense") && stderr.contains("--lockstep"), "{stderr}");
+    assert!(
+        stderr.contains("ppo_dense") && stderr.contains("--lockstep"),
+        "{stderr}"
+    );
     assert!(!dir.path().join("runs").exists(), "nothing may be written");
 }
 
@@ -130,7 +138,8 @@ fn a_run_without_a_summary_is_reported_from_its_metrics_and_config() {
     // Seed 7, solved at the third row (robust 0.9, then 0.95: 1800 steps, 40 episodes, 120
     // labels), ended there.
     assert!(
-        stdout.contains("| stopped-run | huge | 7 | 1800 | 40 | 120 | 19 s | 0.80 | 0.050 | 1800 |"),
+        stdout
+            .contains("| stopped-run | huge | 7 | 1800 | 40 | 120 | 19 s | 0.80 | 0.050 | 1800 |"),
         "{stdout}"
     );
 }

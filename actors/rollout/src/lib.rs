@@ -317,10 +317,9 @@ impl RolloutWorker {
     /// from drawn starts, toward the task's goal, acting as `eval.greedy_prob` says.
     pub fn evaluate(&mut self, paper_episodes: usize, robust_episodes: usize) -> Evaluation {
         let greedy_prob = self.settings.eval_greedy_prob;
-        Evaluation {
-            paper: self.score_episodes(EvalStart::Task, paper_episodes, greedy_prob),
-            robust: self.score_episodes(EvalStart::Drawn, robust_episodes, greedy_prob),
-        }
+        self.evaluate_acting(paper_episodes, robust_episodes, |w, goal| {
+            w.act_for_eval(goal, greedy_prob)
+        })
     }
 
     /// [`evaluate`](Self::evaluate) with the actions of `script(obs, goal, action)`: how the
@@ -331,36 +330,33 @@ impl RolloutWorker {
         robust_episodes: usize,
         mut script: impl FnMut(&[f32], &[f32], &mut [f32]),
     ) -> Evaluation {
-        let mut score = |w: &mut Self, start: EvalStart, episodes: usize| {
-            let (mut success, mut distance) = (0.0f64, 0.0f64);
-            for _ in 0..episodes {
-                let t = w.eval_episode_scripted(start, &mut script);
-                let s = w.score(&t);
-                success += s.success;
-                distance += s.distance;
-            }
-            let n = episodes.max(1) as f64;
-            EpisodeScore {
-                success: success / n,
-                distance: distance / n,
-            }
-        };
+        self.evaluate_acting(paper_episodes, robust_episodes, |w, goal| {
+            script(&w.obs, goal, &mut w.action)
+        })
+    }
+
+    fn evaluate_acting(
+        &mut self,
+        paper_episodes: usize,
+        robust_episodes: usize,
+        mut act: impl FnMut(&mut Self, &[f32]),
+    ) -> Evaluation {
         Evaluation {
-            paper: score(self, EvalStart::Task, paper_episodes),
-            robust: score(self, EvalStart::Drawn, robust_episodes),
+            paper: self.mean_score(EvalStart::Task, paper_episodes, &mut act),
+            robust: self.mean_score(EvalStart::Drawn, robust_episodes, &mut act),
         }
     }
 
     /// Mean success and mean oracle distance of `episodes` evaluation episodes.
-    pub fn score_episodes(
+    fn mean_score(
         &mut self,
         start: EvalStart,
         episodes: usize,
-        greedy_prob: f64,
+        act: &mut impl FnMut(&mut Self, &[f32]),
     ) -> EpisodeScore {
         let (mut success, mut distance) = (0.0f64, 0.0f64);
         for _ in 0..episodes {
-            let t = self.eval_episode(start, greedy_prob);
+            let t = self.run_eval_episode(start, &mut *act);
             let score = self.score(&t);
             success += score.success;
             distance += score.distance;
@@ -386,11 +382,15 @@ impl RolloutWorker {
     /// policy. With `eval.stop_at_goal` it ends at the first state close to the goal, as the
     /// original's evaluation does.
     pub fn eval_episode(&mut self, start: EvalStart, greedy_prob: f64) -> Trajectory {
-        self.run_eval_episode(start, |w, goal| {
-            // Greedy without drawing a number, so that greedy evaluations draw nothing.
-            let greedy = greedy_prob >= 1.0 || w.rng.gen_bool(greedy_prob.max(0.0));
-            w.policy.act(&w.obs, goal, greedy, &mut w.rng, &mut w.action);
-        })
+        self.run_eval_episode(start, |w, goal| w.act_for_eval(goal, greedy_prob))
+    }
+
+    /// One evaluation step's action from the policy, greedy with probability `greedy_prob`.
+    fn act_for_eval(&mut self, goal: &[f32], greedy_prob: f64) {
+        // Greedy without drawing a number, so that greedy evaluations draw nothing.
+        let greedy = greedy_prob >= 1.0 || self.rng.gen_bool(greedy_prob.max(0.0));
+        self.policy
+            .act(&self.obs, goal, greedy, &mut self.rng, &mut self.action);
     }
 
     /// [`eval_episode`](Self::eval_episode) with the actions of `script(obs, goal, action)`
@@ -581,7 +581,10 @@ mod tests {
         let (mut inner, mut clipped, n) = (0, 0, 10_000);
         for _ in 0..n {
             random_action(&kind, RandomActions::Normal, &mut rng, &mut a);
-            assert!((0.3..=0.7).contains(&a[0]) && (-0.45..=0.45).contains(&a[1]), "{a:?}");
+            assert!(
+                (0.3..=0.7).contains(&a[0]) && (-0.45..=0.45).contains(&a[1]),
+                "{a:?}"
+            );
             // The standard deviation in x is the half-width, 0.2: |z| < 0.5 within 0.1.
             inner += ((a[0] - 0.5).abs() < 0.1) as usize;
             clipped += (a[0] == 0.3 || a[0] == 0.7) as usize;

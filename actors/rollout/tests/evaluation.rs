@@ -56,7 +56,10 @@ fn a_scripted_walk_through_the_goal_succeeds_where_it_stops_and_fails_at_the_hor
     let t = w.eval_episode_scripted(EvalStart::Task, walk_west);
     assert_eq!(t.len(), config.rollout.horizon);
     let past_it = w.score(&t);
-    assert_eq!(past_it.success, 0.0, "read at the wall, past the goal: {past_it:?}");
+    assert_eq!(
+        past_it.success, 0.0,
+        "read at the wall, past the goal: {past_it:?}"
+    );
 }
 
 #[test]
@@ -71,7 +74,9 @@ fn drawn_starts_spread_as_the_robust_noise_says_and_task_starts_do_not_move() {
         .map(|_| start(&w.eval_episode_scripted(EvalStart::Drawn, walk_west)))
         .collect();
     assert!(
-        drawn.iter().all(|s| (s[0] - 0.4).abs() <= 0.1 && (s[1] + 0.4).abs() <= 0.1),
+        drawn
+            .iter()
+            .all(|s| (s[0] - 0.4).abs() <= 0.1 && (s[1] + 0.4).abs() <= 0.1),
         "{drawn:?}"
     );
     let distinct = drawn.windows(2).filter(|p| p[0] != p[1]).count();

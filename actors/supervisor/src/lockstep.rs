@@ -14,19 +14,18 @@
 //! follow the same [`Schedule`], so a config means one algorithm. For a given seed the run
 //! is deterministic.
 
-use anyhow::{Context, Result};
-use huge_config::{RunConfig, Schedule, TimestepAccounting};
+use crate::record::{Progress, Recorder};
+use anyhow::Result;
+use huge_config::{RunConfig, Schedule};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
 use huge_learn::policy::ActionKind;
 use huge_learner::Learner;
-use crate::record::{Progress, Recorder};
 use huge_report::{MetricsRow, Summary};
 use huge_rollout::process::evaluate_keeping_solved;
 use huge_rollout::RolloutWorker;
 use huge_runtime::{role_seed, RunDir, SeedRole};
 use huge_selector::SelectorActor;
 use std::sync::atomic::{AtomicBool, Ordering};
-
 
 /// What a finished (or interrupted) lockstep run reports.
 #[derive(Debug)]
@@ -44,10 +43,7 @@ pub fn run_lockstep(
     stop: &AtomicBool,
     progress: &mut dyn Progress,
 ) -> Result<LockstepOutcome> {
-    let mut config = config.clone();
-    config.seed = seed;
-    std::fs::write(run_dir.config_path(), config.to_toml())
-        .with_context(|| format!("writing {}", run_dir.config_path().display()))?;
+    let config = crate::record::resolve_config(config, seed, run_dir)?;
     let torch_seeded = huge_learn::init_torch(seed, config.runtime.torch_threads);
 
     // The roles. Networks are created in a fixed order so the seed fixes every weight.
@@ -113,10 +109,10 @@ pub fn run_lockstep(
         let episode = episodes;
         let trajectory = rollout.explore_episode();
         timesteps += trajectory.len() as u64;
-        charged += match config.run.timestep_accounting {
-            TimestepAccounting::EnvSteps => trajectory.len() as u64,
-            TimestepAccounting::Horizon => horizon as u64,
-        };
+        charged += config
+            .run
+            .timestep_accounting
+            .charged(trajectory.len() as u64, 1, horizon);
         episodes += 1;
         selector.on_trajectory(trajectory.clone());
         learner.on_trajectory(trajectory);
@@ -166,8 +162,7 @@ pub fn run_lockstep(
     }
     save_checkpoints(run_dir, &learner, &selector, uses_selector)?;
 
-    let (summary, rows) =
-        recorder.finish(run_dir, spec.name, config.run.algorithm.name(), seed)?;
+    let (summary, rows) = recorder.finish(run_dir, spec.name, config.run.algorithm.name(), seed)?;
     Ok(LockstepOutcome {
         summary,
         rows,

@@ -7,7 +7,7 @@
 
 use crate::processes::{ActorProgram, ActorSpec, ActorState, SupervisedChild};
 use anyhow::{bail, Context, Result};
-use huge_config::{LabelSource, RunConfig, TimestepAccounting};
+use huge_config::{LabelSource, RunConfig};
 use huge_ipc::{RunNode, Waiter, WakeSource};
 use huge_report::{plot_learning_curve, solved_now, MetricsRow, MetricsWriter, Summary};
 use huge_runtime::status::{now_unix, read_actor_statuses};
@@ -231,10 +231,11 @@ impl Totals {
         let rollouts = || statuses.values().filter_map(ActorStatus::rollout);
         let env_steps = rollouts().map(|r| r.env_steps).sum();
         let episodes = rollouts().map(|r| r.episodes).sum();
-        let charged = match config.run.timestep_accounting {
-            TimestepAccounting::EnvSteps => env_steps,
-            TimestepAccounting::Horizon => episodes * config.rollout.horizon as u64,
-        };
+        let charged =
+            config
+                .run
+                .timestep_accounting
+                .charged(env_steps, episodes, config.rollout.horizon);
         Totals {
             env_steps,
             episodes,

@@ -12,8 +12,8 @@
 
 use crate::record::{Progress, Recorder};
 use crate::LockstepOutcome;
-use anyhow::{Context, Result};
-use huge_config::{Algorithm, RunConfig, Schedule, TimestepAccounting};
+use anyhow::Result;
+use huge_config::{Algorithm, RunConfig, Schedule};
 use huge_learn::policy::ActionKind;
 use huge_learn::ppo::Ppo;
 use huge_rollout::RolloutWorker;
@@ -29,15 +29,12 @@ pub fn run_ppo(
     stop: &AtomicBool,
     progress: &mut dyn Progress,
 ) -> Result<LockstepOutcome> {
-    let mut config = config.clone();
-    config.seed = seed;
     let sparse = match config.run.algorithm {
         Algorithm::PpoSparse => true,
         Algorithm::PpoDense => false,
         other => anyhow::bail!("run_ppo runs the PPO baselines, not {}", other.name()),
     };
-    std::fs::write(run_dir.config_path(), config.to_toml())
-        .with_context(|| format!("writing {}", run_dir.config_path().display()))?;
+    let config = crate::record::resolve_config(config, seed, run_dir)?;
     let torch_seeded = huge_learn::init_torch(seed, config.runtime.torch_threads);
     let mut env = config.env.build();
     let spec = env.spec().clone();
@@ -45,8 +42,7 @@ pub fn run_ppo(
     let goal = env.final_goal().to_vec();
     let mut ppo = Ppo::new(spec.obs_dim, spec.goal_dim(), &kind, &config.ppo);
     // The evaluator: the same episodes and starts as a HUGE run's (its own policy unused).
-    let mut evaluator =
-        RolloutWorker::new(0, &config, role_seed(seed, SeedRole::Rollout(0), 0));
+    let mut evaluator = RolloutWorker::new(0, &config, role_seed(seed, SeedRole::Rollout(0), 0));
     drop(torch_seeded);
     let mut rng = ChaCha8Rng::seed_from_u64(role_seed(seed, SeedRole::Learner, 0));
 
@@ -111,10 +107,7 @@ pub fn run_ppo(
             }
         }
         timesteps += steps;
-        charged += match config.run.timestep_accounting {
-            TimestepAccounting::EnvSteps => steps,
-            TimestepAccounting::Horizon => horizon as u64,
-        };
+        charged += config.run.timestep_accounting.charged(steps, 1, horizon);
         episodes += 1;
         progress.on_episode(timesteps, episodes);
         if schedule.evaluates_at(episodes) {

@@ -1,11 +1,22 @@
 //! What both one-process drivers do at each evaluation and at the end: a metrics row, the
 //! progress bar, the log line, whether the run is now solved, and the summary and curve.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
+use huge_config::RunConfig;
 use huge_report::{plot_learning_curve, solved_now, MetricsRow, MetricsWriter, Summary};
 use huge_rollout::Evaluation;
 use huge_runtime::RunDir;
 use std::time::Instant;
+
+/// The run's config with its seed, written into the run directory as `config.toml` (a run
+/// is rerun from its directory as it was).
+pub fn resolve_config(config: &RunConfig, seed: u64, run_dir: &RunDir) -> Result<RunConfig> {
+    let mut config = config.clone();
+    config.seed = seed;
+    std::fs::write(run_dir.config_path(), config.to_toml())
+        .with_context(|| format!("writing {}", run_dir.config_path().display()))?;
+    Ok(config)
+}
 
 /// Called after every evaluation (the CLI draws its progress bar from it).
 pub trait Progress {

@@ -237,6 +237,16 @@ pub enum TimestepAccounting {
     Horizon,
 }
 
+impl TimestepAccounting {
+    /// What `episodes` episodes of `env_steps` steps in all cost the budget.
+    pub fn charged(self, env_steps: u64, episodes: u64, horizon: usize) -> u64 {
+        match self {
+            TimestepAccounting::EnvSteps => env_steps,
+            TimestepAccounting::Horizon => episodes * horizon as u64,
+        }
+    }
+}
+
 /// The distribution of random continuous actions.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -147,10 +147,12 @@ pub(crate) fn finite_floats(table: &toml::Table) -> Checked {
 impl RunConfig {
     /// Range checks the types cannot express. Returns the offending key and what was expected.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        self.env.validate_params().map_err(|e| match e.split_once(": ") {
-            Some((field, message)) => (format!("env.{field}"), message.to_owned()),
-            None => ("env".to_owned(), e),
-        })?;
+        self.env
+            .validate_params()
+            .map_err(|e| match e.split_once(": ") {
+                Some((field, message)) => (format!("env.{field}"), message.to_owned()),
+                None => ("env".to_owned(), e),
+            })?;
         self.validate_run()?;
         self.validate_rollout()?;
         self.validate_learner()?;
@@ -169,9 +171,17 @@ impl RunConfig {
             "ppo.steps_per_update",
             p.steps_per_update,
             1,
-            Some((MAX_BATCH_SIZE * 16, "the rollout buffer is allocated up front")),
+            Some((
+                MAX_BATCH_SIZE * 16,
+                "the rollout buffer is allocated up front",
+            )),
         )?;
-        count("ppo.epochs", p.epochs, 1, Some((1_000, "passes over one rollout")))?;
+        count(
+            "ppo.epochs",
+            p.epochs,
+            1,
+            Some((1_000, "passes over one rollout")),
+        )?;
         if p.minibatches == 0 || p.minibatches > p.steps_per_update {
             return refuse(
                 "ppo.minibatches",
@@ -183,7 +193,12 @@ impl RunConfig {
         }
         probability("ppo.gamma", p.gamma)?;
         probability("ppo.gae_lambda", p.gae_lambda)?;
-        real("ppo.clip", p.clip, Low::Above(0.0), Some((1.0, "a ratio range")))?;
+        real(
+            "ppo.clip",
+            p.clip,
+            Low::Above(0.0),
+            Some((1.0, "a ratio range")),
+        )?;
         real("ppo.entropy_coef", p.entropy_coef, Low::AtLeast(0.0), None)?;
         real("ppo.value_coef", p.value_coef, Low::AtLeast(0.0), None)?;
         real("ppo.max_grad_norm", p.max_grad_norm, Low::Above(0.0), None)

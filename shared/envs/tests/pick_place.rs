@@ -672,8 +672,8 @@ fn the_bandu_oracle_matches_the_papers_formula_at_hand_computed_states() {
             at(starts[3], 0.025),
         ],
     );
-    let want = (0.1f32 * 0.1 + 0.2 * 0.2).sqrt() + (0.17f32 * 0.17 + 0.4 * 0.4).sqrt()
-        + 3.0 * BONUS;
+    let want =
+        (0.1f32 * 0.1 + 0.2 * 0.2).sqrt() + (0.17f32 * 0.17 + 0.4 * 0.4).sqrt() + 3.0 * BONUS;
     assert!(
         (env.oracle_distance(&s, &g) - want).abs() < 1e-5,
         "{}",

@@ -164,7 +164,10 @@ fn a_grid_killed_in_the_middle_and_started_again_finishes_without_rerunning_fini
     let csv = std::fs::read_to_string(repo.out("grid").join(RESULTS_CSV)).unwrap();
     let md = std::fs::read_to_string(repo.out("grid").join(RESULTS_MD)).unwrap();
     assert_eq!(csv.lines().count(), 7, "{csv}");
-    assert!(md.contains("| huge | 2000 | 2800 (median) | 3 | 3 of 3 |"), "{md}");
+    assert!(
+        md.contains("| huge | 2000 | 2800 (median) | 3 | 3 of 3 |"),
+        "{md}"
+    );
 
     // The same grid in one go, into another directory, gives the same tables.
     let mut fresh = repo.options(&file, Mode::Run, 1);

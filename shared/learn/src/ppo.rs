@@ -10,11 +10,11 @@
 //! policy loss), [`ActorCritic`] (the two networks and the action distribution), [`Ppo`]
 //! (collecting transitions and the update).
 
+use crate::adam::Adam;
 use crate::net::{Mlp, NetConfig};
 use crate::policy::{sample_softmax, ActionKind};
 use huge_config::PpoConfig;
 use rand::Rng;
-use crate::adam::Adam;
 use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
@@ -33,7 +33,10 @@ pub fn gae(
     lambda: f32,
 ) -> (Vec<f32>, Vec<f32>) {
     let n = rewards.len();
-    assert!(values.len() == n && done.len() == n, "one value and one done per reward");
+    assert!(
+        values.len() == n && done.len() == n,
+        "one value and one done per reward"
+    );
     let mut advantages = vec![0.0f32; n];
     let mut next_advantage = 0.0f32;
     for t in (0..n).rev() {
@@ -118,8 +121,11 @@ impl ActorCritic {
             ActionKind::Continuous { low, high } => {
                 let (mean, std) = self.gaussian(input, low, high);
                 let z = (actions - &mean) / &std;
-                let log_p = (-(&z * &z) / 2.0 - std.log() - LOG_SQRT_2PI)
-                    .sum_dim_intlist(-1, false, Kind::Float);
+                let log_p = (-(&z * &z) / 2.0 - std.log() - LOG_SQRT_2PI).sum_dim_intlist(
+                    -1,
+                    false,
+                    Kind::Float,
+                );
                 let entropy = (std.log() + 0.5 + LOG_SQRT_2PI)
                     .sum_dim_intlist(-1, false, Kind::Float)
                     .expand([mean.size()[0]], false);
@@ -309,9 +315,9 @@ impl Ppo {
                     .mean(Kind::Float)
                     * 0.5;
                 let entropy = entropy.mean(Kind::Float);
-                let loss =
-                    &policy_loss - &entropy * s.entropy_coef + &value_loss * s.value_coef;
-                self.optimizer.backward_step_clip_norm(&loss, s.max_grad_norm);
+                let loss = &policy_loss - &entropy * s.entropy_coef + &value_loss * s.value_coef;
+                self.optimizer
+                    .backward_step_clip_norm(&loss, s.max_grad_norm);
                 stats.policy_loss = policy_loss.double_value(&[]);
                 stats.value_loss = value_loss.double_value(&[]);
                 stats.entropy = entropy.double_value(&[]);
@@ -358,7 +364,12 @@ mod tests {
         for (a, w) in adv.iter().zip(want) {
             assert!((a - w).abs() < 1e-6, "{adv:?}");
         }
-        assert!(ret.iter().zip([2.35, 2.0, 6.6]).all(|(r, w)| (r - w).abs() < 1e-6), "{ret:?}");
+        assert!(
+            ret.iter()
+                .zip([2.35, 2.0, 6.6])
+                .all(|(r, w)| (r - w).abs() < 1e-6),
+            "{ret:?}"
+        );
     }
 
     #[test]
@@ -373,7 +384,11 @@ mod tests {
         let want = (-0.7 - 1.1 - 1.2 + 1.3 + 0.8) / 5.0;
         assert!((loss - want).abs() < 1e-6, "{loss} against {want}");
         // At the boundary itself the two branches agree.
-        let edge = clipped_surrogate(&Tensor::from_slice(&[1.2f32]), &Tensor::from_slice(&[1.0f32]), 0.2);
+        let edge = clipped_surrogate(
+            &Tensor::from_slice(&[1.2f32]),
+            &Tensor::from_slice(&[1.0f32]),
+            0.2,
+        );
         assert!((edge.double_value(&[]) + 1.2).abs() < 1e-6);
     }
 
@@ -387,15 +402,23 @@ mod tests {
                 high: vec![0.7, 0.45],
             },
         ] {
-            let net = crate::seeded_init(3, || ActorCritic::new(2, 2, &kind, &PpoConfig::default()));
+            let net =
+                crate::seeded_init(3, || ActorCritic::new(2, 2, &kind, &PpoConfig::default()));
             let (obs, goal) = ([0.1f32, -0.2], [0.3f32, 0.4]);
             let mut action = vec![0.0f32; kind.stored_dim()];
             let (log_p, value) = net.act(&obs, &goal, false, &mut rng, &mut action);
             let input = Tensor::from_slice(&[obs[0], obs[1], goal[0], goal[1]]).view([1, 4]);
             let actions = Tensor::from_slice(&action).view([1, kind.stored_dim() as i64]);
-            let actions = if kind.stored_dim() == 1 { actions.view([1]) } else { actions };
+            let actions = if kind.stored_dim() == 1 {
+                actions.view([1])
+            } else {
+                actions
+            };
             let (batched, entropy) = net.log_prob_entropy(&input, &actions);
-            assert!((batched.double_value(&[0]) - log_p as f64).abs() < 1e-4, "{kind:?}");
+            assert!(
+                (batched.double_value(&[0]) - log_p as f64).abs() < 1e-4,
+                "{kind:?}"
+            );
             assert!(entropy.double_value(&[0]) > 0.0);
             assert!((net.value(&input).double_value(&[0]) - value as f64).abs() < 1e-6);
         }

@@ -130,7 +130,10 @@ impl Summary {
             final_eval_distance: last.map_or(f32::NAN, |r| r.eval_distance),
             // f32::max and min ignore NaN, so one broken evaluation does not hide the best one.
             best_eval_success: rows.iter().map(|r| r.eval_success).fold(f32::NAN, f32::max),
-            best_eval_distance: rows.iter().map(|r| r.eval_distance).fold(f32::NAN, f32::min),
+            best_eval_distance: rows
+                .iter()
+                .map(|r| r.eval_distance)
+                .fold(f32::NAN, f32::min),
             final_robust_success: last.map_or(f32::NAN, |r| r.robust_success),
             final_robust_distance: last.map_or(f32::NAN, |r| r.robust_distance),
             best_robust_success: rows
@@ -217,7 +220,10 @@ impl Summary {
             ("best eval success", percent(self.best_eval_success)),
             ("best eval distance", distance(self.best_eval_distance)),
             ("final robust success", percent(self.final_robust_success)),
-            ("final robust distance", distance(self.final_robust_distance)),
+            (
+                "final robust distance",
+                distance(self.final_robust_distance),
+            ),
             (
                 &*format!("eval success >= {}", percent(self.success_threshold)),
                 reached(&self.paper_success),
@@ -294,7 +300,12 @@ mod tests {
                 .collect()
         };
         // One lucky evaluation between failures does not count.
-        assert_eq!(solved_at(&robust(&[0.0, 0.95, 0.5, 0.9, 1.0]), 0.9).unwrap().episodes, 200);
+        assert_eq!(
+            solved_at(&robust(&[0.0, 0.95, 0.5, 0.9, 1.0]), 0.9)
+                .unwrap()
+                .episodes,
+            200
+        );
         assert_eq!(solved_at(&robust(&[0.95, 0.0, 0.95]), 0.9), None);
         assert!(solved_now(&robust(&[0.0, 0.9, 0.9]), 0.9));
         assert!(!solved_now(&robust(&[0.9, 0.9, 0.0]), 0.9));
