@@ -46,8 +46,8 @@ impl EvalClock {
     }
 }
 
-/// The run's evaluation, the paper's and the robust one; weights whose robust success
-/// reaches `run.success_threshold` are saved as the run's solved policy, before the learner
+/// The run's evaluation, the paper's and the robust one; weights whose success reaches
+/// `run.success_threshold` in both are saved as the run's solved policy, before the learner
 /// moves on from them (its own checkpoint is its latest weights, and a policy's success can
 /// come and go within a few hundred updates). Lockstep and the rollout process both evaluate
 /// through it.
@@ -57,7 +57,10 @@ pub fn evaluate_keeping_solved(
     run_dir: &RunDir,
 ) -> Result<Evaluation> {
     let evaluation = worker.evaluate(config.eval.episodes, config.eval.robust_episodes);
-    if evaluation.robust.success >= config.run.success_threshold as f64 {
+    // Both: `huge eval --solved` replays the paper's evaluation, greedy from the task's start,
+    // and must find the weights solving there too.
+    let threshold = config.run.success_threshold as f64;
+    if evaluation.robust.success >= threshold && evaluation.paper.success >= threshold {
         worker.save_policy_checkpoint(&run_dir.solved_policy())?;
     }
     Ok(evaluation)
