@@ -124,6 +124,15 @@ fn a_short_run_learns_to_reach_a_goal_in_the_start_room_within_a_minute() {
             .is_file(),
         "the solving evaluation's policy was not saved"
     );
+    // Repeated with the saved weights and the recorded seed, that evaluation gives the same
+    // numbers: what `huge eval --solved --replay` shows a user.
+    let r = huge::evaluate::replay_solved(&run_dir.path).unwrap();
+    assert!(r.recorded.robust_success >= 0.8, "{r:?}");
+    assert_eq!(
+        r.replayed.robust.success, r.recorded.robust_success,
+        "{r:?}"
+    );
+    assert_eq!(r.replayed.paper.success, r.recorded.paper_success, "{r:?}");
     assert!(
         started.elapsed().as_secs() < 60,
         "took {:?}",
@@ -337,4 +346,39 @@ fn a_short_seeded_lockstep_run_gives_the_held_metrics_rows() {
         std::fs::read_to_string(HELD_ROWS).expect("the held rows (HUGE_BLESS=1 writes them)");
     assert!(held.lines().count() > 10, "a few hundred episodes: {held}");
     assert_eq!(without_wall, held, "the algorithm's results changed");
+}
+
+#[test]
+fn go_explore_covers_more_of_four_rooms_than_uniform_random_actions_at_the_same_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let visited = |name: &str, method: &[&str]| {
+        let run_dir = RunDir::create(&dir.path().join(name)).unwrap();
+        let mut overrides = vec![
+            "learner.hidden=[64, 64]",
+            "run.timesteps=8000",
+            "eval.every_episodes=1000",
+        ];
+        overrides.extend_from_slice(method);
+        let outcome = run_lockstep(
+            &config(&overrides),
+            2,
+            &run_dir,
+            &AtomicBool::new(false),
+            &mut Silent,
+        )
+        .unwrap();
+        assert!(outcome.summary.timesteps >= 8000);
+        outcome.summary.visited_cells.unwrap()
+    };
+    let go_explore = visited("go-explore", &["run.algorithm=go_explore"]);
+    // Every episode random: no policy, no goals.
+    let random = visited(
+        "random",
+        &["run.algorithm=gcsl", "rollout.random_episodes=1000000"],
+    );
+    // Measured 232 against 165 cells of 0.05 (seeds 2 and 3: 1.4x and 1.7x).
+    assert!(
+        go_explore as f64 >= 1.2 * random as f64,
+        "go-explore entered {go_explore} cells, uniform random actions {random}"
+    );
 }

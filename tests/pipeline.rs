@@ -25,22 +25,23 @@ fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behi
     assert!(s["solved"].is_object(), "not solved: {s}");
     let sup: SupervisorStatus = SupervisorStatus::read(&RunDir::at(&dir)).unwrap();
     assert!(sup.actors.iter().all(|a| a.state == "done"), "{sup:?}");
-    // The worker saved the weights that solved (the learner's own checkpoint has moved on);
-    // evaluated greedily from the same start, they solve again.
-    let solved_policy_greedily = huge::evaluate::EvalOptions {
-        solved: true,
-        overrides: &[],
-        episodes: 5,
-        greedy_prob: 1.0,
-        seed: 0,
-        frames: None,
-    };
-    let e = huge::evaluate::evaluate_run(&dir, &solved_policy_greedily).unwrap();
-    let mean = e.success.iter().sum::<f32>() / e.success.len() as f32;
+    // The worker saved the weights that solved (the learner's own checkpoint has moved on)
+    // and the evaluation that passed: repeated with those weights, it gives the same numbers.
+    let r = huge::evaluate::replay_solved(&dir).unwrap();
+    let threshold = RunDir::at(&dir)
+        .read_config(&[])
+        .unwrap()
+        .run
+        .success_threshold;
     assert!(
-        mean >= e.success_threshold,
-        "the saved solving policy: {e:?}"
+        r.recorded.robust_success >= threshold as f64,
+        "saved on a robust success below the threshold: {r:?}"
     );
+    assert_eq!(
+        r.replayed.robust.success, r.recorded.robust_success,
+        "{r:?}"
+    );
+    assert_eq!(r.replayed.paper.success, r.recorded.paper_success, "{r:?}");
     assert!(
         huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
         "{:?}",

@@ -8,6 +8,7 @@
 
 use anyhow::{bail, Context, Result};
 use huge_rollout::{EvalStart, RolloutWorker};
+use huge_runtime::run_dir::SolvedEvaluation;
 use huge_runtime::RunDir;
 use std::fmt;
 use std::path::Path;
@@ -44,6 +45,60 @@ pub struct EvalOptions<'a> {
     /// Where to write the first episode as `step-NNN.png` (the goal marked, this many screen
     /// pixels per render pixel) and `trajectory.csv`.
     pub frames: Option<(&'a Path, u32)>,
+}
+
+/// The evaluation that saved a run's solved policy, and the same evaluation run again.
+#[derive(Clone, Debug)]
+pub struct Replay {
+    pub recorded: SolvedEvaluation,
+    pub replayed: huge_rollout::Evaluation,
+}
+
+/// Repeats the evaluation that saved `run_dir`'s solved policy: its weights, its seed, its
+/// episodes, the run's config. The same numbers come out unless the weights or the code
+/// changed since.
+pub fn replay_solved(run_dir: &Path) -> Result<Replay> {
+    let run = RunDir::at(run_dir);
+    let checkpoint = run.solved_policy();
+    if !checkpoint.exists() {
+        bail!(
+            "{}: no evaluation of this run has reached run.success_threshold",
+            checkpoint.display()
+        );
+    }
+    let recorded = run.read_solved_evaluation()?;
+    let config = run.read_config(&[])?;
+    let guard = huge_learn::init_torch(0, config.runtime.torch_threads);
+    let mut worker = RolloutWorker::new(0, &config, 0);
+    drop(guard);
+    worker.load_policy_checkpoint(&checkpoint)?;
+    let replayed = worker.evaluate_seeded(
+        recorded.seed,
+        recorded.paper_episodes,
+        recorded.robust_episodes,
+    );
+    Ok(Replay { recorded, replayed })
+}
+
+impl fmt::Display for Replay {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (r, e) = (&self.recorded, &self.replayed);
+        writeln!(
+            f,
+            "the evaluation that saved the solved policy (at {} episodes, seed {}):",
+            r.episodes, r.seed
+        )?;
+        writeln!(
+            f,
+            "  paper's  ({:>2} episodes from the task's start): success {:.3} recorded, {:.3} replayed",
+            r.paper_episodes, r.paper_success, e.paper.success
+        )?;
+        writeln!(
+            f,
+            "  robust   ({:>2} episodes from drawn starts):     success {:.3} recorded, {:.3} replayed",
+            r.robust_episodes, r.robust_success, e.robust.success
+        )
+    }
 }
 
 /// Runs the episodes `options` asks for with a policy saved in `run_dir`.

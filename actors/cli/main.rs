@@ -163,10 +163,15 @@ enum Command {
     /// (default), or sampling some steps; as many episodes as asked.
     Eval {
         run_dir: PathBuf,
-        /// Evaluate the policy of the latest evaluation that reached run.success_threshold
-        /// (checkpoints/policy-solved.safetensors) instead of the learner's latest.
+        /// Evaluate the policy of the latest evaluation whose robust success reached
+        /// run.success_threshold (checkpoints/policy-solved.safetensors) instead of the
+        /// learner's latest.
         #[arg(long)]
         solved: bool,
+        /// With --solved: repeat exactly the evaluation that saved those weights (its seed,
+        /// its episodes, both its parts) and print what it recorded beside what it gives now.
+        #[arg(long, requires = "solved", conflicts_with_all = ["episodes", "greedy_prob", "seed", "frames", "overrides"])]
+        replay: bool,
         #[arg(long, default_value_t = 20)]
         episodes: usize,
         /// Probability that a step acts greedily, else it samples the policy (the go phase's
@@ -319,7 +324,17 @@ fn real_main() -> Result<()> {
         }
         Command::Eval {
             run_dir,
+            solved: _,
+            replay: true,
+            ..
+        } => {
+            print!("{}", huge::evaluate::replay_solved(&run_dir)?);
+            Ok(())
+        }
+        Command::Eval {
+            run_dir,
             solved,
+            replay: false,
             episodes,
             greedy_prob,
             seed,
@@ -346,11 +361,12 @@ fn real_main() -> Result<()> {
         Command::Check { config, overrides } => {
             let c = RunConfig::load(&config, &overrides)?;
             println!(
-                "{}: ok ({} on {}, {} timesteps)",
+                "{}: ok ({} on {}, {} timesteps; uses {})",
                 config.display(),
                 c.run.algorithm.name(),
                 c.env.name(),
-                c.run.timesteps
+                c.run.timesteps,
+                c.run.algorithm.uses()
             );
             Ok(())
         }

@@ -77,6 +77,9 @@ pub struct EpisodeScore {
 pub struct Evaluation {
     pub paper: EpisodeScore,
     pub robust: EpisodeScore,
+    /// Every draw of this evaluation came from this seed: with the same weights,
+    /// [`RolloutWorker::evaluate_seeded`] repeats it exactly.
+    pub seed: u64,
 }
 
 /// Where an evaluation episode starts.
@@ -118,11 +121,15 @@ pub struct RolloutWorker {
     pub episodes: u64,
     rng: ChaCha8Rng,
     /// Every draw of an evaluation (starts, sampled actions) comes from here, so evaluating
-    /// never changes what training does.
+    /// never changes what training does; it is reseeded at each evaluation from `eval_seeds`.
     eval_rng: ChaCha8Rng,
+    eval_seeds: ChaCha8Rng,
     obs: Vec<f32>,
     candidates: Vec<f32>,
     scores: Vec<f32>,
+    /// How often training states fell in each goal-space cell: Go-Explore's goal choice, and
+    /// every run's coverage ([`visited_cells`](Self::visited_cells)).
+    visits: VisitCounts,
 }
 
 impl RolloutWorker {
@@ -179,9 +186,17 @@ impl RolloutWorker {
             episodes: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
             eval_rng: ChaCha8Rng::seed_from_u64(seed ^ EVAL_STREAM),
+            eval_seeds: ChaCha8Rng::seed_from_u64(seed ^ EVAL_STREAM ^ 1),
             candidates: Vec::new(),
             scores: Vec::new(),
+            visits: VisitCounts::new(config.rollout.visit_cell),
         }
+    }
+
+    /// Goal-space cells of side `rollout.visit_cell` that this worker's training states
+    /// entered: how much of the space exploration has covered.
+    pub fn visited_cells(&self) -> usize {
+        self.visits.cells()
     }
 
     pub fn spec(&self) -> &EnvSpec {
@@ -306,8 +321,10 @@ impl RolloutWorker {
         self.episodes += 1;
         let final_goal = self.env.final_goal();
         for t in 0..=trajectory.len() {
-            let d = self.env.oracle_distance(trajectory.state(t), final_goal);
+            let state = trajectory.state(t);
+            let d = self.env.oracle_distance(state, final_goal);
             self.best_explored_distance = self.best_explored_distance.min(d);
+            self.visits.add(self.spec.goal_of(state));
         }
         self.remember(&trajectory);
         trajectory
@@ -316,8 +333,21 @@ impl RolloutWorker {
     /// The run's evaluation: `paper_episodes` from the task's start and `robust_episodes`
     /// from drawn starts, toward the task's goal, acting as `eval.greedy_prob` says.
     pub fn evaluate(&mut self, paper_episodes: usize, robust_episodes: usize) -> Evaluation {
+        let seed = self.eval_seeds.gen::<u64>();
+        self.evaluate_seeded(seed, paper_episodes, robust_episodes)
+    }
+
+    /// [`evaluate`](Self::evaluate) drawing from `seed`: the same weights and seed give the
+    /// same starts, actions and scores (how `huge eval --solved --replay` repeats the
+    /// evaluation that saved a run's solved policy).
+    pub fn evaluate_seeded(
+        &mut self,
+        seed: u64,
+        paper_episodes: usize,
+        robust_episodes: usize,
+    ) -> Evaluation {
         let greedy_prob = self.settings.eval_greedy_prob;
-        self.evaluate_acting(paper_episodes, robust_episodes, |w, goal| {
+        self.evaluate_acting(seed, paper_episodes, robust_episodes, |w, goal| {
             w.act_for_eval(goal, greedy_prob)
         })
     }
@@ -330,20 +360,24 @@ impl RolloutWorker {
         robust_episodes: usize,
         mut script: impl FnMut(&[f32], &[f32], &mut [f32]),
     ) -> Evaluation {
-        self.evaluate_acting(paper_episodes, robust_episodes, |w, goal| {
+        let seed = self.eval_seeds.gen::<u64>();
+        self.evaluate_acting(seed, paper_episodes, robust_episodes, |w, goal| {
             script(&w.obs, goal, &mut w.action)
         })
     }
 
     fn evaluate_acting(
         &mut self,
+        seed: u64,
         paper_episodes: usize,
         robust_episodes: usize,
         mut act: impl FnMut(&mut Self, &[f32]),
     ) -> Evaluation {
+        self.eval_rng = ChaCha8Rng::seed_from_u64(seed);
         Evaluation {
             paper: self.mean_score(EvalStart::Task, paper_episodes, &mut act),
             robust: self.mean_score(EvalStart::Drawn, robust_episodes, &mut act),
+            seed,
         }
     }
 
@@ -523,6 +557,15 @@ impl RolloutWorker {
                 selector.score_into(&self.candidates, &final_goal, &mut self.scores);
                 sample_softmax_t(&self.scores, r.temperature, &mut self.rng)
             }
+            (_, Algorithm::GoExplore) => {
+                // The least-visited candidate (the draw's order breaks ties at random).
+                self.scores.clear();
+                for c in self.candidates.chunks(obs_dim) {
+                    self.scores
+                        .push(-(self.visits.count(self.spec.goal_of(c)) as f32));
+                }
+                argmax(&self.scores)
+            }
             _ => {
                 // Oracle: the candidate truly closest to the goal.
                 self.scores.clear();
@@ -562,6 +605,44 @@ fn random_action(
     }
 }
 
+/// Visit counts on a grid over the goal space, cells of side `cell`, kept sparse: a cell's
+/// key is a hash of its integer coordinates (collisions are negligible at the cells a run
+/// visits), so counting allocates only when a new cell is first entered.
+#[derive(Clone, Debug)]
+pub struct VisitCounts {
+    cell: f32,
+    counts: std::collections::HashMap<u64, u32>,
+}
+
+impl VisitCounts {
+    pub fn new(cell: f32) -> Self {
+        VisitCounts {
+            cell,
+            counts: Default::default(),
+        }
+    }
+
+    fn key(&self, goal: &[f32]) -> u64 {
+        goal.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| {
+            let i = (x / self.cell).floor() as i64 as u64;
+            (h ^ i).wrapping_mul(0x1000_0000_01b3).rotate_left(29)
+        })
+    }
+
+    pub fn add(&mut self, goal: &[f32]) {
+        *self.counts.entry(self.key(goal)).or_insert(0) += 1;
+    }
+
+    pub fn count(&self, goal: &[f32]) -> u32 {
+        self.counts.get(&self.key(goal)).copied().unwrap_or(0)
+    }
+
+    /// Cells visited at least once.
+    pub fn cells(&self) -> usize {
+        self.counts.len()
+    }
+}
+
 fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
@@ -569,6 +650,20 @@ fn squared_distance(a: &[f32], b: &[f32]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn visit_counts_count_states_per_cell_and_tell_neighbouring_cells_apart() {
+        let mut v = VisitCounts::new(0.1);
+        v.add(&[0.01, 0.02]);
+        v.add(&[0.09, 0.0]);
+        v.add(&[-0.01, 0.0]); // the cell left of the first
+        v.add(&[0.01, 0.11]); // the cell above it
+        assert_eq!(v.count(&[0.05, 0.05]), 2);
+        assert_eq!(v.count(&[-0.05, 0.05]), 1);
+        assert_eq!(v.count(&[0.05, 0.15]), 1);
+        assert_eq!(v.count(&[0.15, 0.05]), 0);
+        assert_eq!(v.cells(), 3);
+    }
 
     #[test]
     fn normal_random_actions_stay_in_the_box_and_gather_around_its_centre() {

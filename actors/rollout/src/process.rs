@@ -8,6 +8,7 @@ use anyhow::Result;
 use huge_config::{RunConfig, Schedule};
 use huge_ipc::{RunNode, Waiter, WakeSource};
 use huge_protocol::{EvalRecord, Model};
+use huge_runtime::run_dir::SolvedEvaluation;
 use huge_runtime::{role_seed, ActorRuntime, RolloutStatus, RunDir, SeedRole};
 use std::time::{Duration, Instant};
 
@@ -46,22 +47,29 @@ impl EvalClock {
     }
 }
 
-/// The run's evaluation, the paper's and the robust one; weights whose success reaches
-/// `run.success_threshold` in both are saved as the run's solved policy, before the learner
-/// moves on from them (its own checkpoint is its latest weights, and a policy's success can
-/// come and go within a few hundred updates). Lockstep and the rollout process both evaluate
-/// through it.
+/// The run's evaluation, the paper's and the robust one; weights whose robust success reaches
+/// `run.success_threshold` (what makes a run solved) are saved as the run's solved policy,
+/// with the evaluation that passed, before the learner moves on from them (its own checkpoint
+/// is its latest weights, and a policy's success can come and go within a few hundred
+/// updates). Lockstep and the rollout process both evaluate through it.
 pub fn evaluate_keeping_solved(
     worker: &mut RolloutWorker,
     config: &RunConfig,
     run_dir: &RunDir,
 ) -> Result<Evaluation> {
-    let evaluation = worker.evaluate(config.eval.episodes, config.eval.robust_episodes);
-    // Both: `huge eval --solved` replays the paper's evaluation, greedy from the task's start,
-    // and must find the weights solving there too.
-    let threshold = config.run.success_threshold as f64;
-    if evaluation.robust.success >= threshold && evaluation.paper.success >= threshold {
+    let (paper_episodes, robust_episodes) = (config.eval.episodes, config.eval.robust_episodes);
+    let evaluation = worker.evaluate(paper_episodes, robust_episodes);
+    if evaluation.robust.success >= config.run.success_threshold as f64 {
         worker.save_policy_checkpoint(&run_dir.solved_policy())?;
+        let record = SolvedEvaluation {
+            episodes: worker.episodes * config.pipeline.rollout_workers.max(1) as u64,
+            seed: evaluation.seed,
+            paper_episodes,
+            paper_success: evaluation.paper.success,
+            robust_episodes,
+            robust_success: evaluation.robust.success,
+        };
+        huge_runtime::status::write_json_atomic(&run_dir.solved_evaluation(), &record)?;
     }
     Ok(evaluation)
 }
@@ -124,7 +132,7 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         load_latest(&mut worker)?;
         if let Some(evals) = &evals {
             if clock.due(&schedule, worker.episodes) {
-                let Evaluation { paper, robust } =
+                let Evaluation { paper, robust, .. } =
                     evaluate_keeping_solved(&mut worker, config, &run_dir)?;
                 rt.status.evals += 1;
                 rt.status.eval_success = Some(paper.success);
@@ -190,6 +198,7 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         rt.status.selector_version = sv;
         rt.status.frontier_goal_distance = finite(worker.frontier_goal_distance());
         rt.status.best_explored_distance = finite(worker.best_explored_distance());
+        rt.status.visited_cells = worker.visited_cells() as u64;
         rt.status.go_end_distance = finite(worker.go_end_distance());
         let stats = trajectories.stats();
         rt.status.sent_trajectories = stats.sent;

@@ -162,7 +162,14 @@ pub fn run_lockstep(
     }
     save_checkpoints(run_dir, &learner, &selector, uses_selector)?;
 
-    let (summary, rows) = recorder.finish(run_dir, spec.name, config.run.algorithm.name(), seed)?;
+    let visited = Some(rollout.visited_cells() as u64);
+    let (summary, rows) = recorder.finish(
+        run_dir,
+        spec.name,
+        config.run.algorithm.name(),
+        seed,
+        visited,
+    )?;
     Ok(LockstepOutcome {
         summary,
         rows,

@@ -189,6 +189,7 @@ pub fn run_pipeline(
     summary.timesteps = summary.timesteps.max(last_totals.env_steps);
     summary.episodes = summary.episodes.max(last_totals.episodes);
     summary.labels = summary.labels.max(last_totals.labels);
+    summary.visited_cells = Some(last_totals.visited_cells);
     summary.wall_s = started.elapsed().as_secs_f64();
     // A failed run is summed up too: what it had reached, and why it ended.
     summary.failure = failure;
@@ -224,6 +225,7 @@ struct Totals {
     episodes: u64,
     labels: u64,
     charged: u64,
+    visited_cells: u64,
 }
 
 impl Totals {
@@ -237,6 +239,7 @@ impl Totals {
                 .timestep_accounting
                 .charged(env_steps, episodes, config.rollout.horizon);
         Totals {
+            visited_cells: rollouts().map(|r| r.visited_cells).max().unwrap_or(0),
             env_steps,
             episodes,
             labels: statuses

@@ -122,7 +122,8 @@ pub fn run_ppo(
         evaluate(&ppo, progress, (timesteps, episodes, 0))?;
     }
     huge_learn::weights::save_checkpoint(&ppo.net.vs, &run_dir.checkpoint("ppo"))?;
-    let (summary, rows) = recorder.finish(run_dir, spec.name, config.run.algorithm.name(), seed)?;
+    let (summary, rows) =
+        recorder.finish(run_dir, spec.name, config.run.algorithm.name(), seed, None)?;
     Ok(LockstepOutcome {
         summary,
         rows,

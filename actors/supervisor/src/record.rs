@@ -89,8 +89,9 @@ impl Recorder {
         env: &str,
         algorithm: &str,
         seed: u64,
+        visited_cells: Option<u64>,
     ) -> Result<(Summary, Vec<MetricsRow>)> {
-        let summary = Summary::from_rows(
+        let mut summary = Summary::from_rows(
             &run_dir.name,
             env,
             algorithm,
@@ -98,6 +99,7 @@ impl Recorder {
             &self.rows,
             self.threshold,
         );
+        summary.visited_cells = visited_cells;
         summary.write(&run_dir.path)?;
         let title = format!("{algorithm} on {env} (seed {seed})");
         plot_learning_curve(&self.rows, &title, &run_dir.curve_path())?;

@@ -189,6 +189,10 @@ pub enum Algorithm {
     PpoSparse,
     /// PPO toward the task's goal, reward minus the oracle distance after each step.
     PpoDense,
+    /// LEXA / Go-Explore style: command the least-visited recent state (visit counts on a
+    /// grid of `rollout.visit_cell` over the goal space), explore from there, learn by GCSL;
+    /// no labels, no oracle.
+    GoExplore,
 }
 
 impl Algorithm {
@@ -200,6 +204,20 @@ impl Algorithm {
             Algorithm::Oracle => "oracle",
             Algorithm::PpoSparse => "ppo_sparse",
             Algorithm::PpoDense => "ppo_dense",
+            Algorithm::GoExplore => "go_explore",
+        }
+    }
+
+    /// What the method learns from beyond the env's own transitions and task goal, as
+    /// `huge check` says it.
+    pub fn uses(self) -> &'static str {
+        match self {
+            Algorithm::Huge => "comparisons from the labeller, to choose frontier goals",
+            Algorithm::Gcsl => "nothing else: it always commands the task's goal",
+            Algorithm::Oracle => "the oracle distance, to choose frontier goals (an upper bound)",
+            Algorithm::PpoSparse => "the oracle's success as reward",
+            Algorithm::PpoDense => "minus the oracle distance as reward",
+            Algorithm::GoExplore => "nothing else: visit counts choose frontier goals",
         }
     }
 
@@ -286,6 +304,14 @@ pub struct RolloutConfig {
     pub greedy_prob: f64,
     pub final_goal_prob: f64,
     pub temperature: f32,
+    /// Side of a visit-count cell in goal-space units (only `run.algorithm = "go_explore"`
+    /// counts visits).
+    #[serde(default = "visit_cell_default")]
+    pub visit_cell: f32,
+}
+
+fn visit_cell_default() -> f32 {
+    0.05
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -259,7 +259,8 @@ impl RunConfig {
         )?;
         probability("rollout.greedy_prob", r.greedy_prob)?;
         probability("rollout.final_goal_prob", r.final_goal_prob)?;
-        real32("rollout.temperature", r.temperature, Low::Above(0.0), None)
+        real32("rollout.temperature", r.temperature, Low::Above(0.0), None)?;
+        real32("rollout.visit_cell", r.visit_cell, Low::Above(0.0), None)
     }
 
     fn validate_learner(&self) -> Checked {

@@ -65,6 +65,10 @@ pub struct Summary {
     /// policy allows); absent for a run that ended by its budget, its target or Ctrl-C.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failure: Option<String>,
+    /// Goal-space cells of side `rollout.visit_cell` that training states entered (in a
+    /// pipeline run, the most any one rollout worker saw); absent where not counted (PPO).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub visited_cells: Option<u64>,
 }
 
 /// serde_json writes a NaN float as `null`; this reads it back.
@@ -145,6 +149,7 @@ impl Summary {
             solved: solved_at(rows, success_threshold),
             paper_success: first_success(rows, success_threshold),
             failure: None,
+            visited_cells: None,
         }
     }
 

@@ -9,6 +9,22 @@ use std::path::{Path, PathBuf};
 /// saved by whoever evaluated (`policy.safetensors` is the learner's latest weights).
 pub const SOLVED_POLICY: &str = "policy-solved.safetensors";
 
+/// Beside [`SOLVED_POLICY`]: the evaluation that saved it ([`SolvedEvaluation`]).
+pub const SOLVED_EVALUATION: &str = "policy-solved.json";
+
+/// The evaluation whose weights are the run's solved policy: what it measured and the seed
+/// all its draws came from, so that `huge eval --solved --replay` can repeat it exactly.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SolvedEvaluation {
+    /// The run's training episodes when it ran.
+    pub episodes: u64,
+    pub seed: u64,
+    pub paper_episodes: usize,
+    pub paper_success: f64,
+    pub robust_episodes: usize,
+    pub robust_success: f64,
+}
+
 /// The label database's file name (people's answers, through the web labeller).
 pub const LABELS_DB: &str = "labels.sqlite";
 
@@ -63,6 +79,16 @@ impl RunDir {
     /// The weights of the latest evaluation that solved ([`SOLVED_POLICY`]).
     pub fn solved_policy(&self) -> PathBuf {
         self.path.join("checkpoints").join(SOLVED_POLICY)
+    }
+    /// The record of the evaluation that saved [`solved_policy`](Self::solved_policy).
+    pub fn solved_evaluation(&self) -> PathBuf {
+        self.path.join("checkpoints").join(SOLVED_EVALUATION)
+    }
+    pub fn read_solved_evaluation(&self) -> Result<SolvedEvaluation> {
+        let path = self.solved_evaluation();
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
     }
     pub fn log_path(&self, process: &str) -> PathBuf {
         self.path.join("logs").join(format!("{process}.log"))

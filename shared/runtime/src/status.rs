@@ -90,6 +90,9 @@ pub struct RolloutStatus {
     pub frontier_goal_distance: Option<f64>,
     pub best_explored_distance: Option<f64>,
     pub go_end_distance: Option<f64>,
+    /// Goal-space cells its training states entered (`rollout.visit_cell` on a side).
+    #[serde(default)]
+    pub visited_cells: u64,
     pub sent_trajectories: u64,
     pub waited_sends: u64,
     pub dropped_trajectories: u64,
