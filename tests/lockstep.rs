@@ -382,3 +382,26 @@ fn go_explore_covers_more_of_four_rooms_than_uniform_random_actions_at_the_same_
         "go-explore entered {go_explore} cells, uniform random actions {random}"
     );
 }
+
+#[test]
+fn a_human_preferences_run_asks_the_labeller_on_the_schedule_and_keeps_its_reward_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("prefs")).unwrap();
+    let mut overrides = TINY.to_vec();
+    overrides.extend_from_slice(&["run.algorithm=human_preferences", "labels.per_round=4"]);
+    let config = config(&overrides);
+    let outcome =
+        huge_supervisor::ppo::run_ppo(&config, 3, &run_dir, &AtomicBool::new(false), &mut Silent)
+            .unwrap();
+    let s = &outcome.summary;
+    // A round after each episode e past the random ones with e % labels.every_episodes == 0
+    // (as HUGE's schedule), 4 comparisons each.
+    let random = config.rollout.random_episodes as u64;
+    let rounds = (0..s.episodes)
+        .filter(|e| *e > random && e % 3 == 0)
+        .count() as u64;
+    assert!(rounds >= 2, "{s:?}");
+    assert_eq!(s.labels, 4 * rounds, "{s:?}");
+    assert!(run_dir.checkpoint("selector").is_file());
+    assert!(run_dir.checkpoint("ppo").is_file());
+}

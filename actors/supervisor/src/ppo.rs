@@ -1,12 +1,16 @@
-//! The PPO baselines' driver (`run.algorithm = "ppo_sparse"` or `"ppo_dense"`): one process,
-//! episodes toward the task's goal, an update every `ppo.steps_per_update` transitions, and
-//! the same evaluations, metrics and summary as a HUGE run.
+//! The PPO baselines' driver (`run.algorithm = "ppo_sparse"`, `"ppo_dense"` or
+//! `"human_preferences"`): one process, episodes toward the task's goal, an update every
+//! `ppo.steps_per_update` transitions, and the same evaluations, metrics and summary as a HUGE
+//! run.
 //!
 //! ```text
 //! until the budget is spent:
 //!     an episode of up to `horizon` steps: act (sampled), step, reward, record
-//!         (sparse: 1 on success, which ends the episode, else 0; dense: minus the oracle distance)
+//!         (sparse: 1 on success, which ends the episode, else 0; dense: minus the oracle
+//!          distance; human_preferences: the learned model's progress f(s', g) - f(s, g))
 //!         whenever the buffer is full: update (GAE, clipped surrogate, minibatch epochs)
+//!     human_preferences, at the schedule's label rounds: HUGE's queries from recent episodes,
+//!         the labeller's answers, Bradley-Terry training, the reward model takes the weights
 //!     at the schedule's evaluation points: the paper's and the robust evaluation, acting greedily
 //! ```
 
@@ -14,10 +18,15 @@ use crate::record::{Progress, Recorder};
 use crate::LockstepOutcome;
 use anyhow::Result;
 use huge_config::{Algorithm, RunConfig, Schedule};
+use huge_labeller::{SyntheticLabeller, SyntheticSettings};
+use huge_learn::net::NetConfig;
 use huge_learn::policy::ActionKind;
 use huge_learn::ppo::Ppo;
+use huge_learn::selector::GoalSelector;
+use huge_protocol::{EpisodeKind, Trajectory};
 use huge_rollout::RolloutWorker;
 use huge_runtime::{role_seed, RunDir, SeedRole};
+use huge_selector::SelectorActor;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -29,11 +38,13 @@ pub fn run_ppo(
     stop: &AtomicBool,
     progress: &mut dyn Progress,
 ) -> Result<LockstepOutcome> {
-    let sparse = match config.run.algorithm {
-        Algorithm::PpoSparse => true,
-        Algorithm::PpoDense => false,
+    let reward = match config.run.algorithm {
+        Algorithm::PpoSparse => Reward::Success,
+        Algorithm::PpoDense => Reward::MinusDistance,
+        Algorithm::HumanPreferences => Reward::Learned,
         other => anyhow::bail!("run_ppo runs the PPO baselines, not {}", other.name()),
     };
+    let sparse = reward == Reward::Success;
     let config = crate::record::resolve_config(config, seed, run_dir)?;
     let torch_seeded = huge_learn::init_torch(seed, config.runtime.torch_threads);
     let mut env = config.env.build();
@@ -43,6 +54,9 @@ pub fn run_ppo(
     let mut ppo = Ppo::new(spec.obs_dim, spec.goal_dim(), &kind, &config.ppo);
     // The evaluator: the same episodes and starts as a HUGE run's (its own policy unused).
     let mut evaluator = RolloutWorker::new(0, &config, role_seed(seed, SeedRole::Rollout(0), 0));
+    let mut preferences = (reward == Reward::Learned)
+        .then(|| Preferences::new(&config, seed, &goal))
+        .transpose()?;
     drop(torch_seeded);
     let mut rng = ChaCha8Rng::seed_from_u64(role_seed(seed, SeedRole::Learner, 0));
 
@@ -61,6 +75,7 @@ pub fn run_ppo(
         recorder.record(&evaluation, counts, progress)
     };
     evaluate(&ppo, progress, (0, 0, 0))?;
+    let labels = |p: &Option<Preferences>| p.as_ref().map_or(0, |p| p.selector.counts.answered());
 
     let (mut timesteps, mut episodes, mut charged) = (0u64, 0u64, 0u64);
     let mut obs = vec![0.0f32; spec.obs_dim];
@@ -74,6 +89,14 @@ pub fn run_ppo(
             break;
         }
         env.reset(&mut rng, &mut obs);
+        let mut trajectory = preferences.as_ref().map(|_| {
+            let mut t = Trajectory::with_capacity(spec.obs_dim, action.len(), goal.len(), horizon);
+            t.episode = episodes;
+            t.kind = EpisodeKind::Explore;
+            t.commanded_goal.copy_from_slice(&goal);
+            t.states.extend_from_slice(&obs);
+            t
+        });
         let mut steps = 0u64;
         for t in 0..horizon {
             let (log_p, value) = ppo.net.act(&obs, &goal, false, &mut rng, &mut action);
@@ -84,11 +107,15 @@ pub fn run_ppo(
             env.step(taken, &mut next);
             steps += 1;
             let success = env.success(&next, &goal) >= 1.0;
-            let reward = if sparse {
-                success as u8 as f32
-            } else {
-                -env.oracle_distance(&next, &goal)
+            let reward = match (reward, &mut preferences) {
+                (Reward::Success, _) => success as u8 as f32,
+                (Reward::Learned, Some(p)) => p.reward(&obs, &next, &goal),
+                _ => -env.oracle_distance(&next, &goal),
             };
+            if let Some(t) = &mut trajectory {
+                t.actions.extend_from_slice(&action);
+                t.states.extend_from_slice(&next);
+            }
             let done = (sparse && success) || t + 1 == horizon;
             ppo.record(&obs, &goal, &action, log_p, value, reward, done);
             std::mem::swap(&mut obs, &mut next);
@@ -108,20 +135,32 @@ pub fn run_ppo(
         }
         timesteps += steps;
         charged += config.run.timestep_accounting.charged(steps, 1, horizon);
+        let episode = episodes;
         episodes += 1;
+        if let (Some(p), Some(t)) = (&mut preferences, trajectory) {
+            p.selector.on_trajectory(t);
+            if schedule.label_round_after(episode) {
+                p.label_round(schedule.labels_per_round)?;
+            }
+        }
         progress.on_episode(timesteps, episodes);
         if schedule.evaluates_at(episodes) {
             last_eval_episode = episodes;
-            let solved = evaluate(&ppo, progress, (timesteps, episodes, 0))?;
+            let counts = (timesteps, episodes, labels(&preferences));
+            let solved = evaluate(&ppo, progress, counts)?;
             if config.run.stop_on_success && solved {
                 break;
             }
         }
     }
     if last_eval_episode != episodes {
-        evaluate(&ppo, progress, (timesteps, episodes, 0))?;
+        evaluate(&ppo, progress, (timesteps, episodes, labels(&preferences)))?;
     }
     huge_learn::weights::save_checkpoint(&ppo.net.vs, &run_dir.checkpoint("ppo"))?;
+    if let Some(p) = &preferences {
+        p.selector
+            .save_checkpoint(&run_dir.checkpoint("selector"))?;
+    }
     let (summary, rows) =
         recorder.finish(run_dir, spec.name, config.run.algorithm.name(), seed, None)?;
     Ok(LockstepOutcome {
@@ -129,4 +168,82 @@ pub fn run_ppo(
         rows,
         interrupted,
     })
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Reward {
+    Success,
+    MinusDistance,
+    /// The reward model's score of the new state toward the goal.
+    Learned,
+}
+
+/// The Human Preferences baseline's reward model and where its comparisons come from: HUGE's
+/// selector trainer (queries from recent episodes, Bradley-Terry training) and labeller.
+struct Preferences {
+    selector: SelectorActor,
+    labeller: SyntheticLabeller,
+    /// The trainer's latest weights, scoring states one at a time as PPO steps.
+    reward_model: GoalSelector,
+    pair: Vec<f32>,
+    scores: Vec<f32>,
+}
+
+impl Preferences {
+    fn new(config: &RunConfig, seed: u64, goal: &[f32]) -> Result<Self> {
+        let env = config.env.build();
+        let spec = env.spec();
+        let selector = SelectorActor::new(
+            config,
+            spec.obs_dim,
+            goal.to_vec(),
+            role_seed(seed, SeedRole::Selector, 0),
+            0,
+        )?;
+        let labeller = SyntheticLabeller::new(
+            config.env.build(),
+            SyntheticSettings {
+                noise_std: config.labels.noise_std,
+                min_difference: config.labels.min_difference,
+            },
+            role_seed(seed, SeedRole::Labeller, 0),
+        );
+        let mut reward_model = GoalSelector::new(
+            spec.obs_dim,
+            spec.goal_dim(),
+            &NetConfig {
+                hidden: config.selector.hidden.clone(),
+                fourier: config.selector.fourier,
+            },
+        );
+        huge_learn::weights::load_flat(&mut reward_model.vs, &selector.snapshot().weights)?;
+        Ok(Preferences {
+            selector,
+            labeller,
+            reward_model,
+            pair: Vec::with_capacity(2 * spec.obs_dim),
+            scores: Vec::with_capacity(2),
+        })
+    }
+
+    /// The step's progress by the model, f(s', g) - f(s, g): summed over an episode it is
+    /// how much closer the model finds its end than its start, whatever the scores' offset.
+    fn reward(&mut self, state: &[f32], next: &[f32], goal: &[f32]) -> f32 {
+        self.pair.clear();
+        self.pair.extend_from_slice(state);
+        self.pair.extend_from_slice(next);
+        self.reward_model
+            .score_into(&self.pair, goal, &mut self.scores);
+        self.scores[1] - self.scores[0]
+    }
+
+    fn label_round(&mut self, per_round: usize) -> Result<()> {
+        for query in self.selector.make_queries(per_round) {
+            let label = self.labeller.answer(&query);
+            self.selector.on_label(&label);
+        }
+        let stats = self.selector.train_round();
+        tracing::debug!(loss = stats.loss, accuracy = ?stats.validation_accuracy, "reward model round");
+        huge_learn::weights::load_flat(&mut self.reward_model.vs, &self.selector.snapshot().weights)
+    }
 }

@@ -189,6 +189,9 @@ pub enum Algorithm {
     PpoSparse,
     /// PPO toward the task's goal, reward minus the oracle distance after each step.
     PpoDense,
+    /// "Human Preferences": PPO toward the task's goal, rewarded by the Bradley-Terry model
+    /// HUGE's goal selector is, learned from the same labeller on the same schedule.
+    HumanPreferences,
     /// LEXA / Go-Explore style: command the least-visited recent state (visit counts on a
     /// grid of `rollout.visit_cell` over the goal space), explore from there, learn by GCSL;
     /// no labels, no oracle.
@@ -204,6 +207,7 @@ impl Algorithm {
             Algorithm::Oracle => "oracle",
             Algorithm::PpoSparse => "ppo_sparse",
             Algorithm::PpoDense => "ppo_dense",
+            Algorithm::HumanPreferences => "human_preferences",
             Algorithm::GoExplore => "go_explore",
         }
     }
@@ -217,13 +221,24 @@ impl Algorithm {
             Algorithm::Oracle => "the oracle distance, to choose frontier goals (an upper bound)",
             Algorithm::PpoSparse => "the oracle's success as reward",
             Algorithm::PpoDense => "minus the oracle distance as reward",
+            Algorithm::HumanPreferences => {
+                "comparisons from the labeller, as a learned reward for PPO"
+            }
             Algorithm::GoExplore => "nothing else: visit counts choose frontier goals",
         }
     }
 
     /// PPO: a policy-gradient baseline with its own loop (`[ppo]`), not HUGE's.
     pub fn is_ppo(self) -> bool {
-        matches!(self, Algorithm::PpoSparse | Algorithm::PpoDense)
+        matches!(
+            self,
+            Algorithm::PpoSparse | Algorithm::PpoDense | Algorithm::HumanPreferences
+        )
+    }
+
+    /// Asks the labeller for comparisons (`[labels]` applies) and trains a goal selector.
+    pub fn learns_from_labels(self) -> bool {
+        matches!(self, Algorithm::Huge | Algorithm::HumanPreferences)
     }
 }
 

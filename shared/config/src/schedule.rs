@@ -6,7 +6,7 @@
 //!
 //! Episodes are numbered from 0 in the order they were run (all rollout workers together).
 
-use crate::{Algorithm, RunConfig};
+use crate::RunConfig;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Schedule {
@@ -35,7 +35,10 @@ impl Schedule {
         Schedule {
             random_episodes: r.random_episodes as u64,
             updates_per_episode: config.learner.updates_per_episode as u64,
-            label_every: (config.run.algorithm == Algorithm::Huge)
+            label_every: config
+                .run
+                .algorithm
+                .learns_from_labels()
                 .then_some(config.labels.every_episodes as u64),
             labels_per_round: config.labels.per_round,
             eval_every: config.eval.every_episodes as u64,
