@@ -405,3 +405,28 @@ fn a_human_preferences_run_asks_the_labeller_on_the_schedule_and_keeps_its_rewar
     assert!(run_dir.checkpoint("selector").is_file());
     assert!(run_dir.checkpoint("ppo").is_file());
 }
+
+#[test]
+fn a_ddl_run_spends_one_comparison_per_knockout_match_at_each_label_round() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("ddl")).unwrap();
+    let mut overrides = TINY.to_vec();
+    overrides.extend_from_slice(&[
+        "run.algorithm=ddl",
+        "labels.per_round=4",
+        "ddl.hidden=[32, 32]",
+        "ddl.steps_per_episode=5",
+    ]);
+    let config = config(&overrides);
+    let outcome =
+        huge_supervisor::ppo::run_ppo(&config, 3, &run_dir, &AtomicBool::new(false), &mut Silent)
+            .unwrap();
+    let s = &outcome.summary;
+    // Four comparisons pick one goal among five recent states, at HUGE's label rounds.
+    let random = config.rollout.random_episodes as u64;
+    let rounds = (0..s.episodes)
+        .filter(|e| *e > random && e % 3 == 0)
+        .count() as u64;
+    assert!(rounds >= 2, "{s:?}");
+    assert_eq!(s.labels, 4 * rounds, "{s:?}");
+}

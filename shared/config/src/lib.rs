@@ -59,6 +59,39 @@ pub struct RunConfig {
     /// PPO's hyperparameters (`run.algorithm = "ppo_sparse"` or `"ppo_dense"` only).
     #[serde(default)]
     pub ppo: PpoConfig,
+    /// The DDL baseline's distance model (`run.algorithm = "ddl"` only; PPO acts, `[ppo]`).
+    #[serde(default)]
+    pub ddl: DdlConfig,
+}
+
+/// DDL's distance model d(s, g), regressed on step gaps within recent trajectories.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DdlConfig {
+    pub hidden: Vec<i64>,
+    pub fourier: bool,
+    pub learning_rate: f64,
+    pub batch_size: usize,
+    /// Regression steps after each episode.
+    pub steps_per_episode: usize,
+    /// The most recent trajectories it learns from, and draws goal candidates from.
+    pub trajectories: usize,
+    pub max_grad_norm: f64,
+}
+
+impl Default for DdlConfig {
+    fn default() -> Self {
+        DdlConfig {
+            // The reward model's size in the paper's Table F.3.
+            hidden: vec![256, 256],
+            fourier: false,
+            learning_rate: 1e-3,
+            batch_size: 64,
+            steps_per_episode: 50,
+            trajectories: 100,
+            max_grad_norm: 5.0,
+        }
+    }
 }
 
 /// PPO's hyperparameters; the defaults are CleanRL's `ppo.py` (classic control), with this
@@ -192,6 +225,10 @@ pub enum Algorithm {
     /// "Human Preferences": PPO toward the task's goal, rewarded by the Bradley-Terry model
     /// HUGE's goal selector is, learned from the same labeller on the same schedule.
     HumanPreferences,
+    /// DDL: PPO toward the recent state the labeller picks as closest to the task's goal (a
+    /// knockout of pairwise comparisons), rewarded by progress under a distance model learned
+    /// from step gaps within trajectories (`[ddl]`).
+    Ddl,
     /// LEXA / Go-Explore style: command the least-visited recent state (visit counts on a
     /// grid of `rollout.visit_cell` over the goal space), explore from there, learn by GCSL;
     /// no labels, no oracle.
@@ -208,6 +245,7 @@ impl Algorithm {
             Algorithm::PpoSparse => "ppo_sparse",
             Algorithm::PpoDense => "ppo_dense",
             Algorithm::HumanPreferences => "human_preferences",
+            Algorithm::Ddl => "ddl",
             Algorithm::GoExplore => "go_explore",
         }
     }
@@ -224,6 +262,7 @@ impl Algorithm {
             Algorithm::HumanPreferences => {
                 "comparisons from the labeller, as a learned reward for PPO"
             }
+            Algorithm::Ddl => "comparisons from the labeller, to pick the goal PPO is sent to",
             Algorithm::GoExplore => "nothing else: visit counts choose frontier goals",
         }
     }
@@ -232,13 +271,19 @@ impl Algorithm {
     pub fn is_ppo(self) -> bool {
         matches!(
             self,
-            Algorithm::PpoSparse | Algorithm::PpoDense | Algorithm::HumanPreferences
+            Algorithm::PpoSparse
+                | Algorithm::PpoDense
+                | Algorithm::HumanPreferences
+                | Algorithm::Ddl
         )
     }
 
     /// Asks the labeller for comparisons (`[labels]` applies) and trains a goal selector.
     pub fn learns_from_labels(self) -> bool {
-        matches!(self, Algorithm::Huge | Algorithm::HumanPreferences)
+        matches!(
+            self,
+            Algorithm::Huge | Algorithm::HumanPreferences | Algorithm::Ddl
+        )
     }
 }
 

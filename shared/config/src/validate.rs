@@ -160,7 +160,33 @@ impl RunConfig {
         self.validate_labels()?;
         self.validate_eval_and_runtime()?;
         self.validate_ppo()?;
+        self.validate_ddl()?;
         self.validate_pipeline()
+    }
+
+    fn validate_ddl(&self) -> Checked {
+        let d = &self.ddl;
+        widths("ddl.hidden", &d.hidden)?;
+        learning_rate("ddl.learning_rate", d.learning_rate)?;
+        count(
+            "ddl.batch_size",
+            d.batch_size,
+            1,
+            Some((MAX_BATCH_SIZE, "rows of one regression step")),
+        )?;
+        count(
+            "ddl.steps_per_episode",
+            d.steps_per_episode,
+            0,
+            Some((100_000, "regression steps after each episode")),
+        )?;
+        count(
+            "ddl.trajectories",
+            d.trajectories,
+            1,
+            Some((MAX_TRAJECTORIES_KEPT, "trajectories kept in memory")),
+        )?;
+        real("ddl.max_grad_norm", d.max_grad_norm, Low::Above(0.0), None)
     }
 
     fn validate_ppo(&self) -> Checked {

@@ -14,6 +14,7 @@
 //! Everything here runs on the CPU by default; [`device`] picks a GPU when one is linked in.
 
 pub mod adam;
+pub mod ddl;
 pub mod durable;
 pub mod gcsl;
 pub mod net;
