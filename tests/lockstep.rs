@@ -430,3 +430,79 @@ fn a_ddl_run_spends_one_comparison_per_knockout_match_at_each_label_round() {
     assert!(rounds >= 2, "{s:?}");
     assert_eq!(s.labels, 4 * rounds, "{s:?}");
 }
+
+#[test]
+fn bc_on_five_demonstrations_reproduces_its_demonstrator_from_their_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos.safetensors");
+    let made = huge::demos::write_demos(&config(&[]), 5, 0, false, &demos).unwrap();
+    assert_eq!(made.successes, 5, "the demonstrator itself: {made:?}");
+    let run_dir = RunDir::create(&dir.path().join("bc")).unwrap();
+    let demos_key = format!("run.demos={:?}", demos.display().to_string());
+    let overrides = [
+        "run.algorithm=bc",
+        demos_key.as_str(),
+        "learner.hidden=[64, 64]",
+        "bc.updates=1500",
+    ];
+    let outcome = run_lockstep(
+        &config(&overrides),
+        0,
+        &run_dir,
+        &AtomicBool::new(false),
+        &mut Silent,
+    )
+    .unwrap();
+    let s = &outcome.summary;
+    assert_eq!(s.episodes, 0, "BC runs no episodes of its own: {s:?}");
+    assert_eq!(
+        s.final_eval_success, 1.0,
+        "from the demonstrations' start, as they did: {s:?}"
+    );
+}
+
+#[test]
+fn bc_without_demonstrations_is_refused_naming_run_demos() {
+    let overrides: Vec<String> = vec!["run.algorithm=bc".into()];
+    let err = RunConfig::load(
+        Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/four_rooms.toml"
+        )),
+        &overrides,
+    )
+    .unwrap_err();
+    assert!(format!("{err:#}").contains("run.demos"), "{err:#}");
+}
+
+#[test]
+fn bc_plus_huge_starts_its_episodes_from_the_pretrained_policy_and_a_warm_selector() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos.safetensors");
+    huge::demos::write_demos(&config(&[]), 5, 0, false, &demos).unwrap();
+    let run_dir = RunDir::create(&dir.path().join("bc-huge")).unwrap();
+    let demos_key = format!("run.demos={:?}", demos.display().to_string());
+    let mut overrides = TINY.to_vec();
+    overrides.extend_from_slice(&[
+        "run.algorithm=huge",
+        demos_key.as_str(),
+        "learner.hidden=[64, 64]",
+        "bc.updates=1500",
+        "bc.selector_pairs=200",
+    ]);
+    let outcome = run_lockstep(
+        &config(&overrides),
+        0,
+        &run_dir,
+        &AtomicBool::new(false),
+        &mut Silent,
+    )
+    .unwrap();
+    let first = &outcome.rows[0];
+    assert_eq!(first.episodes, 0);
+    assert_eq!(
+        first.eval_success, 1.0,
+        "evaluated before any episode: {first:?}"
+    );
+    assert!(outcome.summary.episodes > 0 && outcome.summary.labels > 0);
+}

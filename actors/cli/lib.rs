@@ -5,8 +5,10 @@
 //! - [`inspect`]: `huge inspect`, the learner's saved replay buffer read with the oracle.
 //! - [`status_view`]: `huge status`, the live actors of a pipeline run.
 //! - [`actor`]: `huge actor ROLE`, what the supervisor starts.
+//! - [`demos`]: `huge demos`, demonstrations for the BC baselines.
 
 pub mod actor;
+pub mod demos;
 pub mod evaluate;
 pub mod inspect;
 pub mod status_view;

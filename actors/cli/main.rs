@@ -192,6 +192,23 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
     },
+    /// Write demonstrations by the benchmark's scripted demonstrator (for run.demos: BC,
+    /// BC + HUGE), from the task's start unless --drawn-starts.
+    Demos {
+        config: PathBuf,
+        /// Output file (the replay buffer's safetensors format); never overwritten.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 5)]
+        episodes: usize,
+        /// Start each from a start drawn within eval.robust_start_noise.
+        #[arg(long)]
+        drawn_starts: bool,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
     /// Check a config without running anything.
     Check {
         config: PathBuf,
@@ -358,6 +375,26 @@ fn real_main() -> Result<()> {
             print!("{}", huge::inspect::inspect_run(&run_dir)?);
             Ok(())
         }
+        Command::Demos {
+            config,
+            out,
+            episodes,
+            drawn_starts,
+            seed,
+            overrides,
+        } => {
+            let c = RunConfig::load(&config, &overrides)?;
+            let r = huge::demos::write_demos(&c, episodes, seed, drawn_starts, &out)?;
+            println!(
+                "{}: {} demonstrations on {}, {} steps, {} reached the goal",
+                out.display(),
+                r.episodes,
+                r.env,
+                r.steps,
+                r.successes
+            );
+            Ok(())
+        }
         Command::Check { config, overrides } => {
             let c = RunConfig::load(&config, &overrides)?;
             println!(
@@ -384,6 +421,20 @@ fn real_main() -> Result<()> {
                     "run.algorithm = \"{}\": PPO has a loop of its own, in one process; add --lockstep",
                     config.run.algorithm.name()
                 );
+            }
+            if let Some(demos) = &config.run.demos {
+                if !lockstep {
+                    bail!(
+                        "run.demos: training on demonstrations runs in one process for now; add \
+                         --lockstep"
+                    );
+                }
+                if !demos.is_file() {
+                    bail!(
+                        "run.demos {}: no such file (write one with `huge demos CONFIG --out FILE`)",
+                        demos.display()
+                    );
+                }
             }
             let seed = seed.unwrap_or(config.seed);
             let algorithm = config.run.algorithm.name();

@@ -235,6 +235,28 @@ impl SelectorActor {
         added
     }
 
+    /// BC + HUGE's warm start: `pairs` comparisons drawn from `demos`, two states of one
+    /// demonstration each, the later one taken as closer to the goal; returns how many were
+    /// added.
+    pub fn warm_start_from_demos(&mut self, demos: &[Trajectory], pairs: usize) -> usize {
+        if demos.is_empty() {
+            return 0;
+        }
+        let goal = self.goal.clone();
+        let mut added = 0;
+        for _ in 0..pairs {
+            let t = &demos[self.rng.gen_range(0..demos.len())];
+            if t.is_empty() {
+                continue;
+            }
+            let earlier = self.rng.gen_range(0..t.len());
+            let later = self.rng.gen_range(earlier + 1..=t.len());
+            let (left, right) = (t.state(later).to_vec(), t.state(earlier).to_vec());
+            added += self.add_comparison(&goal, &left, &right, true) as usize;
+        }
+        added
+    }
+
     /// Comparisons the trainer holds now.
     pub fn comparisons(&self) -> usize {
         self.trainer.len()

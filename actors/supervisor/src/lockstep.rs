@@ -16,7 +16,7 @@
 
 use crate::record::{Progress, Recorder};
 use anyhow::Result;
-use huge_config::{RunConfig, Schedule};
+use huge_config::{Algorithm, RunConfig, Schedule};
 use huge_labeller::{SyntheticLabeller, SyntheticSettings};
 use huge_learn::policy::ActionKind;
 use huge_learner::Learner;
@@ -87,6 +87,34 @@ pub fn run_lockstep(
         schedule.label_every.is_some(),
     );
     let mut recorder = Recorder::new(run_dir, budget, config.run.success_threshold)?;
+    // Demonstrations first (BC, BC + HUGE): the policy trained on them, the selector
+    // warm-started from their comparisons.
+    if let Some(path) = &config.run.demos {
+        let demos = huge_learn::replay_file::load_demos(
+            path,
+            spec.obs_dim,
+            actions.stored_dim(),
+            spec.goal_dim(),
+        )?;
+        for demo in &demos {
+            learner.on_trajectory(demo.clone());
+        }
+        learner.train(config.bc.updates);
+        learner.snapshot_into(&mut policy_snapshot);
+        rollout.on_snapshot(&policy_snapshot)?;
+        if uses_selector && config.bc.selector_pairs > 0 {
+            selector.warm_start_from_demos(&demos, config.bc.selector_pairs);
+            selector.train_round();
+            rollout.on_snapshot(&selector.snapshot())?;
+        }
+        tracing::info!(demos = demos.len(), "trained on the demonstrations");
+    }
+    // BC has no episodes of its own: the demonstrations were all it learns from.
+    let episodes_budget = if config.run.algorithm == Algorithm::Bc {
+        0
+    } else {
+        budget
+    };
     // `timesteps` counts real env steps; `charged` is what the budget sees (see TimestepAccounting).
     let (mut timesteps, mut episodes, mut charged) = (0u64, 0u64, 0u64);
     let mut evaluate = |rollout: &mut RolloutWorker,
@@ -100,7 +128,7 @@ pub fn run_lockstep(
 
     let mut interrupted = false;
     let mut last_eval_episode = 0;
-    while charged < budget {
+    while charged < episodes_budget {
         if stop.load(Ordering::Relaxed) {
             interrupted = true;
             break;

@@ -59,9 +59,31 @@ pub struct RunConfig {
     /// PPO's hyperparameters (`run.algorithm = "ppo_sparse"` or `"ppo_dense"` only).
     #[serde(default)]
     pub ppo: PpoConfig,
+    /// Training on `run.demos` (BC, and BC + HUGE).
+    #[serde(default)]
+    pub bc: BcConfig,
     /// The DDL baseline's distance model (`run.algorithm = "ddl"` only; PPO acts, `[ppo]`).
     #[serde(default)]
     pub ddl: DdlConfig,
+}
+
+/// Training on demonstrations before the run's first episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BcConfig {
+    /// GCSL updates on the demonstrations alone (hindsight-relabelled, as every update).
+    pub updates: usize,
+    /// Comparisons drawn from the demonstrations to warm-start the goal selector (HUGE only).
+    pub selector_pairs: usize,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        BcConfig {
+            updates: 2000,
+            selector_pairs: 1000,
+        }
+    }
 }
 
 /// DDL's distance model d(s, g), regressed on step gaps within recent trajectories.
@@ -229,6 +251,9 @@ pub enum Algorithm {
     /// knockout of pairwise comparisons), rewarded by progress under a distance model learned
     /// from step gaps within trajectories (`[ddl]`).
     Ddl,
+    /// Behaviour cloning: the policy trained on `run.demos` (`bc.updates` GCSL updates), no
+    /// episodes of its own. BC + HUGE is `huge` with `run.demos` set.
+    Bc,
     /// LEXA / Go-Explore style: command the least-visited recent state (visit counts on a
     /// grid of `rollout.visit_cell` over the goal space), explore from there, learn by GCSL;
     /// no labels, no oracle.
@@ -246,6 +271,7 @@ impl Algorithm {
             Algorithm::PpoDense => "ppo_dense",
             Algorithm::HumanPreferences => "human_preferences",
             Algorithm::Ddl => "ddl",
+            Algorithm::Bc => "bc",
             Algorithm::GoExplore => "go_explore",
         }
     }
@@ -263,6 +289,7 @@ impl Algorithm {
                 "comparisons from the labeller, as a learned reward for PPO"
             }
             Algorithm::Ddl => "comparisons from the labeller, to pick the goal PPO is sent to",
+            Algorithm::Bc => "the demonstrations of run.demos, and nothing else",
             Algorithm::GoExplore => "nothing else: visit counts choose frontier goals",
         }
     }
@@ -301,6 +328,11 @@ pub struct RunSection {
     /// How an episode counts against `timesteps`.
     #[serde(default)]
     pub timestep_accounting: TimestepAccounting,
+    /// Demonstrations (a file `huge demos` writes, the replay buffer's format): the policy is
+    /// first trained on them (`[bc]`), and HUGE's goal selector warm-started with their
+    /// comparisons (a later state of a demonstration is closer to the goal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub demos: Option<std::path::PathBuf>,
 }
 
 /// How episodes are charged against the budget. metrics.csv always records real env steps.

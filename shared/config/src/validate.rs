@@ -161,7 +161,32 @@ impl RunConfig {
         self.validate_eval_and_runtime()?;
         self.validate_ppo()?;
         self.validate_ddl()?;
+        self.validate_bc()?;
         self.validate_pipeline()
+    }
+
+    fn validate_bc(&self) -> Checked {
+        count(
+            "bc.updates",
+            self.bc.updates,
+            0,
+            Some((10_000_000, "updates before the first episode")),
+        )?;
+        count(
+            "bc.selector_pairs",
+            self.bc.selector_pairs,
+            0,
+            Some((1_000_000, "comparisons held in memory")),
+        )?;
+        if self.run.algorithm == Algorithm::Bc && self.run.demos.is_none() {
+            return refuse(
+                "run.demos",
+                "run.algorithm = \"bc\" learns from demonstrations only: set run.demos to a file \
+                 `huge demos` wrote"
+                    .to_string(),
+            );
+        }
+        Ok(())
     }
 
     fn validate_ddl(&self) -> Checked {

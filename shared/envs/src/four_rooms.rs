@@ -25,6 +25,9 @@ pub const GOAL_RGB: [u8; 3] = [20, 170, 60];
 pub const AGENT_DRAW_RADIUS: f32 = 0.035;
 pub const GOAL_DRAW_RADIUS: f32 = 0.05;
 
+/// The action index of no move ([`crate::grid_action_2d`]: x and y levels 0).
+const STAND_STILL: usize = 4;
+
 /// Rooms in chain order (index into the door chain).
 const BOTTOM_RIGHT: usize = 0;
 const BOTTOM_LEFT: usize = 1;
@@ -350,6 +353,30 @@ impl Env for FourRooms {
 
     fn oracle_distance(&self, obs: &[f32], goal: &[f32]) -> f32 {
         self.chain_distance([obs[0], obs[1]], [goal[0], goal[1]])
+    }
+
+    /// Greedy on the oracle: the move (walls included) after which the distance through the
+    /// doors is smallest, standing still once no move brings the agent closer.
+    fn demonstrate(&self, obs: &[f32], goal: &[f32], action: &mut [f32]) -> bool {
+        let (pos, goal) = ([obs[0], obs[1]], [goal[0], goal[1]]);
+        let s = self.params.step_size;
+        let mut best = (self.chain_distance(pos, goal), STAND_STILL);
+        for k in 0..9 {
+            let d = crate::grid_action_2d(k).expect("9 actions");
+            let next = slide_move(
+                pos,
+                [d[0] * s, d[1] * s],
+                &self.walls,
+                self.params.agent_radius,
+                self.bounds,
+            );
+            let distance = self.chain_distance(next, goal);
+            if distance < best.0 - 1e-6 {
+                best = (distance, k);
+            }
+        }
+        action[0] = best.1 as f32;
+        true
     }
 
     fn success(&self, obs: &[f32], goal: &[f32]) -> f32 {

@@ -155,4 +155,11 @@ pub trait Env: Send {
 
     /// A 64x64 RGB top-down picture of a state, with the goal marked when given.
     fn render(&self, obs: &[f32], goal: Option<&[f32]>, out: &mut Rgb64);
+
+    /// The scripted demonstrator's action from `obs` toward `goal` (goal space), written in
+    /// its stored form; false where the benchmark has no demonstrator (the BC baselines then
+    /// need demonstrations of the user's own, `huge demos` cannot make them).
+    fn demonstrate(&self, _obs: &[f32], _goal: &[f32], _action: &mut [f32]) -> bool {
+        false
+    }
 }

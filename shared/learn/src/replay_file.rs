@@ -55,6 +55,23 @@ pub fn save_replay(buffer: &ReplayBuffer, path: &Path) -> Result<()> {
     })
 }
 
+/// Reads demonstrations: a file in [`save_replay`]'s format (what `huge demos` writes), every
+/// trajectory of it. Refuses one whose dimensions are not the run's, and an empty one.
+pub fn load_demos(
+    path: &Path,
+    obs_dim: usize,
+    action_dim: usize,
+    goal_dim: usize,
+) -> Result<Vec<Trajectory>> {
+    const MOST_DEMOS: usize = 10_000;
+    let buffer = read_replay(path, MOST_DEMOS, obs_dim, action_dim, goal_dim)
+        .with_context(|| format!("reading the demonstrations (run.demos) {}", path.display()))?;
+    if buffer.is_empty() {
+        bail!("run.demos {}: no demonstration in it", path.display());
+    }
+    Ok(buffer.iter().cloned().collect())
+}
+
 /// Reads a file [`save_replay`] wrote into a buffer of `capacity` (the newest trajectories
 /// kept if the file holds more); a damaged one falls back to the previous file. Refuses a
 /// file whose dimensions are not the run's.
