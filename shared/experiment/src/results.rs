@@ -18,8 +18,9 @@ pub const RESULTS_MD: &str = "results.md";
 /// distances and `final_success` are the paper's evaluation's, `final_robust_success` the
 /// robust one's.
 /// `horizon_charged_steps` is the run's episodes times the horizon: its budget as the original
-/// counted it.
-pub const RESULTS_HEADER: &str = "benchmark,method,seed,solved,timesteps_to_solved,labels_to_solved,wall_s_to_solved,final_distance,best_distance,final_success,final_robust_success,env_steps,horizon_charged_steps,episodes,labels,wall_s";
+/// counted it. `visited_cells`: goal-space cells of side `rollout.visit_cell` its training
+/// states entered (empty where not counted).
+pub const RESULTS_HEADER: &str = "benchmark,method,seed,solved,timesteps_to_solved,labels_to_solved,wall_s_to_solved,final_distance,best_distance,final_success,final_robust_success,env_steps,horizon_charged_steps,episodes,labels,wall_s,visited_cells";
 
 /// A finished cell, read back from its run directory.
 #[derive(Debug, Clone)]
@@ -103,7 +104,7 @@ pub fn results_csv(grid: &Grid, collected: &Collected) -> String {
         };
         let _ = writeln!(
             out,
-            "{},{},{},{},{t},{l},{w},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{t},{l},{w},{},{},{},{},{},{},{},{},{},{}",
             cell.benchmark,
             cell.method,
             cell.seed,
@@ -117,6 +118,7 @@ pub fn results_csv(grid: &Grid, collected: &Collected) -> String {
             s.episodes,
             s.labels,
             num(s.wall_s),
+            s.visited_cells.map_or(String::new(), |c| c.to_string()),
         );
     }
     out
@@ -188,8 +190,8 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
             bench.name,
             shown_from_root(&bench.config, &grid.root).display()
         );
-        out.push_str("| method | budget (env steps) | horizon-charged steps run | seeds | solved | final distance | best distance | final success | final robust success | median timesteps to solved | median labels to solved | median wall time to solved |\n");
-        out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        out.push_str("| method | budget (env steps) | horizon-charged steps run | seeds | solved | final distance | best distance | final success | final robust success | median timesteps to solved | median labels to solved | median wall time to solved | cells visited |\n");
+        out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         for method in &grid.methods {
             let cells: Vec<usize> = grid
                 .cells
@@ -240,6 +242,10 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
                 .iter()
                 .map(|r| r.summary.final_robust_success as f64)
                 .collect();
+            let visited: Vec<f64> = runs
+                .iter()
+                .map(|r| r.summary.visited_cells.map_or(f64::NAN, |c| c as f64))
+                .collect();
             let to = |f: &dyn Fn(&huge_report::ToSuccess) -> f64| {
                 let v: Vec<f64> = solved
                     .iter()
@@ -249,7 +255,7 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
             };
             let _ = writeln!(
                 out,
-                "| {method} | {budget} | {charged} | {seeds} | {} of {n} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {method} | {budget} | {charged} | {seeds} | {} of {n} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 solved.len(),
                 mean_pm_std(&final_d),
                 mean_pm_std(&best_d),
@@ -258,6 +264,7 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
                 to(&|t| t.timesteps as f64),
                 to(&|t| t.labels as f64),
                 seconds(to(&|t| t.wall_s.round())),
+                mean_pm_std(&visited),
             );
         }
         out.push('\n');

@@ -49,6 +49,8 @@ fn cell(dir: &Path, rows: &[MetricsRow], done: bool) {
     }
     let mut summary = Summary::from_rows("hand", "four_rooms", "huge", 0, rows, 0.9);
     summary.wall_s = 12.0;
+    // Cells visited: one per ten env steps of the last row (none counted without a row).
+    summary.visited_cells = rows.last().map(|r| r.timesteps / 10);
     summary.write(dir).unwrap();
     if done {
         std::fs::write(dir.join(CELL_DONE), "").unwrap();
@@ -119,11 +121,11 @@ fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
             RESULTS_HEADER,
             // solved, to solved (steps, labels, wall), final d, best d, final success,
             // final robust success, steps, horizon-charged steps (50 episodes x 70), episodes,
-            // labels (the last row's), wall time (the summary's).
-            "four_rooms,a,1,true,200,20,2,0.1,0.05,0.8,0.8,1000,3500,50,99,12",
-            "four_rooms,a,2,true,1000,90,10,0.2,0.2,1,1,1000,3500,50,90,12",
-            "four_rooms,a,3,false,,,,0.6,0.4,0.2,0.2,1000,3500,50,80,12",
-            "four_rooms,b,1,false,,,,1,1,0,0,1000,3500,50,0,12",
+            // labels (the last row's), wall time (the summary's), cells visited.
+            "four_rooms,a,1,true,200,20,2,0.1,0.05,0.8,0.8,1000,3500,50,99,12,100",
+            "four_rooms,a,2,true,1000,90,10,0.2,0.2,1,1,1000,3500,50,90,12,100",
+            "four_rooms,a,3,false,,,,0.6,0.4,0.2,0.2,1000,3500,50,80,12,100",
+            "four_rooms,b,1,false,,,,1,1,0,0,1000,3500,50,0,12,100",
         ]
     );
 
@@ -134,13 +136,13 @@ fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
     // solved seeds: (200 + 1000) / 2 = 600 steps, (20 + 90) / 2 = 55 labels, (2 + 10) / 2 = 6 s.
     assert!(
         md.contains(
-            "| a | 1000 | 3500 (median) | 3 | 2 of 3 | 0.30 +- 0.26 | 0.22 +- 0.18 | 0.67 +- 0.42 | 0.67 +- 0.42 | 600 | 55 | 6 s |"
+            "| a | 1000 | 3500 (median) | 3 | 2 of 3 | 0.30 +- 0.26 | 0.22 +- 0.18 | 0.67 +- 0.42 | 0.67 +- 0.42 | 600 | 55 | 6 s | 100.00 +- 0.00 |"
         ),
         "{md}"
     );
     // b: one seed, so std 0; nothing solved, so no medians.
     assert!(
-        md.contains("| b | 1000 | 3500 (median) | 1 (2 missing) | 0 of 1 | 1.00 +- 0.00 | 1.00 +- 0.00 | 0.00 +- 0.00 | 0.00 +- 0.00 | - | - | - |"),
+        md.contains("| b | 1000 | 3500 (median) | 1 (2 missing) | 0 of 1 | 1.00 +- 0.00 | 1.00 +- 0.00 | 0.00 +- 0.00 | 0.00 +- 0.00 | - | - | - | 100.00 +- 0.00 |"),
         "{md}"
     );
     assert!(
