@@ -16,7 +16,7 @@
 pub mod process;
 
 use anyhow::Result;
-use huge_config::RunConfig;
+use huge_config::{QueryStrategy, RunConfig};
 use huge_labels::StoredComparison;
 use huge_learn::net::NetConfig;
 use huge_learn::selector::{
@@ -65,6 +65,12 @@ pub struct SelectorActor {
     pub counts: LabelCounts,
     rng: ChaCha8Rng,
     policy_version: u64,
+    strategy: QueryStrategy,
+    candidate_pairs: usize,
+    /// Candidate pairs' states (left rows, then right rows) and their scores, kept between
+    /// rounds.
+    candidates: Vec<f32>,
+    scores: Vec<f32>,
 }
 
 impl SelectorActor {
@@ -109,6 +115,10 @@ impl SelectorActor {
             counts: LabelCounts::default(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             policy_version: 0,
+            strategy: config.labels.strategy,
+            candidate_pairs: config.labels.candidate_pairs,
+            candidates: Vec::new(),
+            scores: Vec::new(),
         })
     }
 
@@ -126,18 +136,24 @@ impl SelectorActor {
     }
 
     /// Up to `n` new queries, each a pair of states drawn independently from the last
-    /// `from_last_steps` states of the recent trajectories.
+    /// `from_last_steps` states of the recent trajectories (`labels.strategy = "random"`), or
+    /// the pair the selector orders least surely of `labels.candidate_pairs` such pairs
+    /// (`"uncertain"`).
     pub fn make_queries(&mut self, n: usize) -> Vec<Query> {
         if self.recent.is_empty() {
             return Vec::new();
         }
         (0..n)
             .map(|_| {
+                let (left, right) = match self.strategy {
+                    QueryStrategy::Random => (self.draw_state(), self.draw_state()),
+                    QueryStrategy::Uncertain => self.least_certain_pair(),
+                };
                 let query = Query {
                     id: self.next_query_id,
                     goal: self.goal.clone(),
-                    left: self.draw_state(),
-                    right: self.draw_state(),
+                    left,
+                    right,
                     policy_version: self.policy_version,
                     selector_version: self.version,
                 };
@@ -146,6 +162,33 @@ impl SelectorActor {
                 query
             })
             .collect()
+    }
+
+    /// Of `candidate_pairs` random pairs, the one with the smallest score gap |f(a) - f(b)|:
+    /// Bradley-Terry's probability of either order closest to one half.
+    fn least_certain_pair(&mut self) -> (Vec<f32>, Vec<f32>) {
+        let k = self.candidate_pairs.max(1);
+        let mut candidates = std::mem::take(&mut self.candidates);
+        candidates.clear();
+        for _ in 0..2 * k {
+            candidates.extend_from_slice(&self.draw_state());
+        }
+        self.trainer
+            .selector
+            .score_into(&candidates, &self.goal, &mut self.scores);
+        let best = (0..k)
+            .min_by(|&a, &b| {
+                let gap = |i: usize| (self.scores[i] - self.scores[k + i]).abs();
+                gap(a).total_cmp(&gap(b))
+            })
+            .unwrap_or(0);
+        let dim = candidates.len() / (2 * k);
+        let pair = (
+            candidates[best * dim..(best + 1) * dim].to_vec(),
+            candidates[(k + best) * dim..(k + best + 1) * dim].to_vec(),
+        );
+        self.candidates = candidates;
+        pair
     }
 
     fn draw_state(&mut self) -> Vec<f32> {
@@ -333,6 +376,59 @@ mod tests {
             right: vec![0.0, 0.0],
             left_closer: true,
         }
+    }
+
+    /// The mean score gap |f(left) - f(right)| of 30 queries of `strategy`, by a selector
+    /// first trained on comparisons "closer to (0.5, 0.5)" along a diagonal walk.
+    fn mean_gap_of_queries(strategy: QueryStrategy) -> f32 {
+        let mut config = config();
+        config.labels.strategy = strategy;
+        config.selector.hidden = vec![32, 32];
+        config.labels.from_last_steps = 41;
+        let torch_seeded = huge_learn::init_torch(0, 1);
+        let mut a = SelectorActor::new(&config, 2, vec![0.5, 0.5], 1, 0).unwrap();
+        drop(torch_seeded);
+        let mut t = Trajectory::with_capacity(2, 1, 2, 40);
+        t.kind = EpisodeKind::Explore;
+        for i in 0..=40 {
+            let x = -0.5 + i as f32 / 40.0;
+            t.states.extend_from_slice(&[x, x]);
+            if i < 40 {
+                t.actions.push(8.0);
+            }
+        }
+        a.on_trajectory(t);
+        let goal = [0.5f32, 0.5];
+        for q in a.make_queries(60) {
+            let d = |s: &[f32]| (s[0] - goal[0]).hypot(s[1] - goal[1]);
+            let answer = if d(&q.left) < d(&q.right) {
+                Answer::Left
+            } else {
+                Answer::Right
+            };
+            a.on_label(&Label::new(q, answer));
+        }
+        a.train_round();
+        let queries = a.make_queries(30);
+        let mut scores = Vec::new();
+        let mut gap = 0.0;
+        for q in &queries {
+            let pair = [q.left.clone(), q.right.clone()].concat();
+            a.trainer.selector.score_into(&pair, &goal, &mut scores);
+            gap += (scores[0] - scores[1]).abs();
+        }
+        gap / queries.len() as f32
+    }
+
+    #[test]
+    fn uncertain_queries_ask_about_pairs_the_selector_orders_least_surely() {
+        let random = mean_gap_of_queries(QueryStrategy::Random);
+        let uncertain = mean_gap_of_queries(QueryStrategy::Uncertain);
+        // Of 10 candidate pairs the closest-scored: far below a random pair's gap.
+        assert!(
+            uncertain < 0.3 * random,
+            "uncertain {uncertain}, random {random}"
+        );
     }
 
     #[test]

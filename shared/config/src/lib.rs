@@ -538,6 +538,28 @@ pub struct LabelConfig {
     /// goal-selector trainer starts with: recorded human labels replayed into a new run.
     #[serde(default)]
     pub replay_from: Option<PathBuf>,
+    /// Which pairs are asked.
+    #[serde(default)]
+    pub strategy: QueryStrategy,
+    /// `strategy = "uncertain"`: candidate pairs drawn per query asked.
+    #[serde(default = "candidate_pairs_default")]
+    pub candidate_pairs: usize,
+}
+
+fn candidate_pairs_default() -> usize {
+    10
+}
+
+/// How a label round chooses the pairs it asks about.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QueryStrategy {
+    /// Both states drawn at random from recent trajectories (the paper's).
+    #[default]
+    Random,
+    /// Of `candidate_pairs` random pairs, the one whose order the goal selector is least sure
+    /// of (scores closest): the answer most likely to change it.
+    Uncertain,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

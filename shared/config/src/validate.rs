@@ -435,6 +435,12 @@ impl RunConfig {
             None,
         )?;
         seconds("labels.every_seconds", b.every_seconds, Low::AtLeast(0.0))?;
+        count(
+            "labels.candidate_pairs",
+            b.candidate_pairs,
+            1,
+            Some((10_000, "pairs scored per query")),
+        )?;
         if let Some(path) = &b.replay_from {
             if !path.is_file() {
                 return refuse(
