@@ -170,6 +170,15 @@ fn a_message_of_another_protocol_version_costs_the_run_nothing_but_a_count() {
         },
     );
     drop((publisher, node));
+    // `huge status` shows them: the learner's line, its column before the peak memory.
+    let status = huge::status_view::render_status(&dir, Duration::from_millis(100)).unwrap();
+    let learner = status
+        .lines()
+        .find(|l| l.starts_with("learner"))
+        .unwrap_or_else(|| panic!("{status}"));
+    let columns: Vec<&str> = learner.split_whitespace().collect();
+    let refused: u64 = columns[columns.len() - 2].parse().unwrap();
+    assert!(refused >= intruders, "{status}");
     assert_eq!(restarts_of(&dir, "learner"), 0);
     assert_eq!(restarts_of(&dir, "selector"), 0);
     let before = counter(&dir, "learner", "trajectories");

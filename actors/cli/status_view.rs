@@ -36,7 +36,7 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
     }
     let _ = writeln!(
         out,
-        "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8} {:>9}",
+        "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}",
         "actor",
         "pid",
         "state",
@@ -46,6 +46,7 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
         "policy",
         "restarts",
         "dropped",
+        "refused",
         "peak MiB"
     );
     let policy_now = after
@@ -87,7 +88,7 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
             .unwrap_or_else(|| "-".into());
         let _ = writeln!(
             out,
-            "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8} {:>9}",
+            "{:<11} {:>7} {:>7} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}",
             name,
             now.header.pid,
             state,
@@ -97,6 +98,7 @@ pub fn render_status(run_dir: &Path, interval: Duration) -> Result<String> {
             lag,
             restarts,
             dropped,
+            now.refused(),
             peak
         );
     }

@@ -264,6 +264,16 @@ impl ActorStatus {
     pub fn dropped(&self) -> u64 {
         self.rollout().map_or(0, |r| r.dropped_trajectories)
     }
+    /// Messages this incarnation refused and skipped (malformed, another protocol version).
+    pub fn refused(&self) -> u64 {
+        match &self.role {
+            RoleStatus::Learner(s) => s.refused_messages,
+            RoleStatus::Rollout(s) => s.refused_messages,
+            RoleStatus::Selector(s) => s.refused_messages,
+            RoleStatus::Labeller(s) => s.refused_messages,
+            RoleStatus::WebLabeller(_) => 0,
+        }
+    }
     /// What waits in front of it: (name, depth).
     pub fn queues(&self) -> Vec<(&'static str, u64)> {
         match &self.role {
