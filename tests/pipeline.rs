@@ -512,3 +512,35 @@ fn with_rounds_by_time_queries_are_asked_at_most_once_per_interval() {
         "{queries} queries in {rounds} rounds of 20"
     );
 }
+
+#[test]
+fn bc_plus_huge_in_the_pipeline_evaluates_the_pretrained_policy_before_any_episode() {
+    let (_t, dir) = tempdir();
+    let demos = dir.with_extension("demos.safetensors");
+    let overrides: Vec<String> = SMALL.iter().map(|s| s.to_string()).collect();
+    let config = huge_config::RunConfig::load(std::path::Path::new(CONFIG), &overrides).unwrap();
+    huge::demos::write_demos(&config, 5, 0, false, &demos).unwrap();
+    let demos_key = format!("run.demos={:?}", demos.display().to_string());
+    let (ok, out) = wait_with_timeout(
+        start_run(
+            &dir,
+            &[
+                &demos_key,
+                "bc.updates=1500",
+                "run.timesteps=1000",
+                "run.stop_on_success=false",
+            ],
+        ),
+        Duration::from_secs(120),
+    );
+    std::fs::remove_file(&demos).ok();
+    assert!(ok, "{out}");
+    let rows = huge_report::read_metrics(&dir.join("metrics.csv")).unwrap();
+    assert_eq!(rows[0].episodes, 0);
+    assert_eq!(rows[0].eval_success, 1.0, "{rows:?}");
+    assert!(counter(&dir, "learner", "updates") >= 1500);
+    assert!(
+        counter(&dir, "selector", "rounds") >= 1,
+        "the warm start trains a round"
+    );
+}

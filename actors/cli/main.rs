@@ -422,13 +422,13 @@ fn real_main() -> Result<()> {
                     config.run.algorithm.name()
                 );
             }
+            if config.run.algorithm == huge_config::Algorithm::Bc && !lockstep {
+                bail!(
+                    "run.algorithm = \"bc\" runs no episodes, so there is no pipeline to run; add \
+                     --lockstep"
+                );
+            }
             if let Some(demos) = &config.run.demos {
-                if !lockstep {
-                    bail!(
-                        "run.demos: training on demonstrations runs in one process for now; add \
-                         --lockstep"
-                    );
-                }
                 if !demos.is_file() {
                     bail!(
                         "run.demos {}: no such file (write one with `huge demos CONFIG --out FILE`)",

@@ -70,6 +70,32 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<LearnerStatus>) -> Result<(
     // Versions count updates across incarnations: a restarted learner must not publish
     // "older" weights that the rollout workers would ignore.
     let mut updates = rt.status.updates;
+    // BC + HUGE: the first incarnation trains on the demonstrations before any episode (a
+    // restarted one has them in its saved replay buffer and its weights).
+    if let (Some(path), false) = (&config.run.demos, checkpoint.exists()) {
+        let demos = huge_learn::replay_file::load_demos(
+            path,
+            spec.obs_dim,
+            actions.stored_dim(),
+            spec.goal_dim(),
+        )?;
+        for demo in demos {
+            learner.on_trajectory(demo);
+        }
+        let mut left = config.bc.updates as u64;
+        while left > 0 {
+            let chunk = left.min(config.pipeline.snapshot_every_updates.max(1));
+            learner.train(chunk as usize);
+            left -= chunk;
+            updates += chunk;
+            rt.status.updates = updates;
+            rt.beat()?;
+        }
+        tracing::info!(
+            demos = learner.buffer().len(),
+            "trained on the demonstrations"
+        );
+    }
     let node = RunNode::join(&run_dir.run_id()?, "learner")?;
     let trajectories = node.trajectory_subscriber()?;
     let mut snapshot = learner.snapshot();

@@ -99,6 +99,21 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
         }
         None => 0,
     };
+    // BC + HUGE: pairs from the demonstrations, the later state closer (every incarnation:
+    // a restarted trainer's comparisons start empty).
+    let warm = match &config.run.demos {
+        Some(path) => {
+            let spec = env.spec();
+            let demos = huge_learn::replay_file::load_demos(
+                path,
+                obs_dim,
+                spec.action_space.stored_dim(),
+                goal_dim,
+            )?;
+            selector.warm_start_from_demos(&demos, config.bc.selector_pairs)
+        }
+        None => 0,
+    };
     rt.status.recovered_labels = recovered as u64;
     rt.status.replayed_labels = replayed as u64;
     rt.status.trajectories = 0;
@@ -132,7 +147,7 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
         rt.status.validation_accuracy = stats.validation_accuracy.map(f64::from);
         Ok(())
     };
-    if schedule.label_every.is_some() && recovered + replayed > 0 {
+    if schedule.label_every.is_some() && recovered + replayed + warm > 0 {
         train(&mut selector, rt, &mut rounds)?;
     }
     while !rt.should_stop() {
