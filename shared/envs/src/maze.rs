@@ -815,6 +815,28 @@ impl Env for Maze {
         self.distance_with([obs[0], obs[1]], [goal[0], goal[1]], self.params.oracle)
     }
 
+    /// One step of lookahead on the corridor oracle: each action simulated from `obs`
+    /// (position and velocity), the one that ends closest to the goal taken.
+    fn demonstrate(&self, obs: &[f32], goal: &[f32], action: &mut [f32]) -> bool {
+        let n = match self.params.actions {
+            MazeActions::Four => FOUR_ACTIONS.len(),
+            MazeActions::Nine => 9,
+        };
+        let mut sim = self.clone();
+        let mut next = [0.0f32; 4];
+        let mut best = (f32::INFINITY, 0);
+        for k in 0..n {
+            sim.set_state([obs[0], obs[1]], [obs[2], obs[3]]);
+            sim.step(Action::Discrete(k), &mut next);
+            let d = self.oracle_distance(&next, goal);
+            if d < best.0 {
+                best = (d, k);
+            }
+        }
+        action[0] = best.1 as f32;
+        true
+    }
+
     fn success(&self, obs: &[f32], goal: &[f32]) -> f32 {
         if self.oracle_distance(obs, goal) <= self.params.success_threshold {
             1.0

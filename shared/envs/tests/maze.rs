@@ -557,3 +557,26 @@ fn params_parse_from_toml_with_defaults_and_reject_unknown_fields() {
         toml::from_str(&toml::to_string(&p).expect("serialises")).expect("parses back");
     assert_eq!(round, p);
 }
+
+#[test]
+fn the_demonstrator_follows_the_corridors_to_the_goal_within_the_papers_horizon() {
+    let mut env = Maze::new(MazeParams::default()).unwrap();
+    let goal = env.final_goal().to_vec();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut obs = [0.0f32; 4];
+    env.reset(&mut rng, &mut obs);
+    let start = env.oracle_distance(&obs, &goal);
+    let mut action = [0.0f32];
+    let steps = (0..250).position(|_| {
+        assert!(env.demonstrate(&obs.clone(), &goal, &mut action));
+        let mut next = [0.0f32; 4];
+        env.step(Action::Discrete(action[0] as usize), &mut next);
+        obs = next;
+        env.success(&obs, &goal) >= 1.0
+    });
+    assert!(
+        steps.is_some(),
+        "from {start} to {} of the goal",
+        env.oracle_distance(&obs, &goal)
+    );
+}
