@@ -517,6 +517,86 @@ impl Env for Pusher {
         &self.goal
     }
 
+    /// Pushes the puck along the oracle's route (over the first wall, under the second, to
+    /// the goal), the hand kept just behind the puck on the line to the next waypoint; when
+    /// it is on the wrong side it goes round the puck first, never through it.
+    fn demonstrate(&self, obs: &[f32], goal: &[f32], action: &mut [f32]) -> bool {
+        let p = &self.params;
+        let (hand, puck) = ([obs[0], obs[1]], [obs[2], obs[3]]);
+        let [s0, s1] = p.subgoals;
+        // The oracle's route with corners cut wider: over the first wall (s0, a little
+        // higher), right past its edge, down the channel between the walls, under the second
+        // (s1), to the goal; which leg is read off where the puck is.
+        let waypoint =
+            if puck[0] < s0[0] - 0.005 || (puck[0] < s0[0] + 0.06 && puck[1] < s0[1] - 0.01) {
+                [s0[0], s0[1] + 0.01]
+            } else if puck[0] < s0[0] + 0.06 {
+                [s0[0] + 0.07, s0[1]]
+            } else if puck[0] < s1[0] - 0.04 && puck[1] > s1[1] + 0.035 {
+                [s1[0] - 0.08, s1[1] + 0.02]
+            } else if puck[0] < s1[0] - 0.03 {
+                s1
+            } else {
+                [goal[2], goal[3]]
+            };
+        let sub = |a: [f32; 2], b: [f32; 2]| [a[0] - b[0], a[1] - b[1]];
+        let along = sub(waypoint, puck);
+        let norm = (along[0] * along[0] + along[1] * along[1]).sqrt().max(1e-6);
+        let u = [along[0] / norm, along[1] / norm];
+        let contact = p.hand_radius + p.puck_radius;
+        let behind = [
+            puck[0] - u[0] * (contact + 0.004),
+            puck[1] - u[1] * (contact + 0.004),
+        ];
+        // Does the straight way from the hand to `to` keep clear of the puck?
+        let clear = |to: [f32; 2]| {
+            let way = sub(to, hand);
+            let len2 = (way[0] * way[0] + way[1] * way[1]).max(1e-12);
+            let rel = sub(puck, hand);
+            let t = ((rel[0] * way[0] + rel[1] * way[1]) / len2).clamp(0.0, 1.0);
+            // A hand already touching the puck may slide round it, not into it.
+            let floor = (contact + 0.002).min(distance(hand, puck) - 1e-4);
+            distance([hand[0] + t * way[0], hand[1] + t * way[1]], puck) > floor
+        };
+        let aim = if distance(hand, behind) < 0.015 {
+            // In place: push, aiming a step further along the line.
+            [
+                behind[0] + u[0] * p.step_size,
+                behind[1] + u[1] * p.step_size,
+            ]
+        } else {
+            // Else round the puck on the hand's side: beside it and behind, or level with it.
+            let rel = sub(hand, puck);
+            let perp = if rel[0] * u[1] - rel[1] * u[0] > 0.0 {
+                [u[1], -u[0]]
+            } else {
+                [-u[1], u[0]]
+            };
+            let out = contact + 0.015;
+            let behind_side = [behind[0] + perp[0] * out, behind[1] + perp[1] * out];
+            let side = [puck[0] + perp[0] * out, puck[1] + perp[1] * out];
+            let wide = [puck[0] + perp[0] * 2.0 * out, puck[1] + perp[1] * 2.0 * out];
+            [behind, behind_side, side]
+                .into_iter()
+                .find(|&to| clear(to))
+                .unwrap_or(wide)
+        };
+        let mut best = (f32::INFINITY, 4);
+        for k in 0..9 {
+            let d = crate::grid_action_2d(k).expect("9 actions");
+            let next = [
+                (hand[0] + d[0] * p.step_size).clamp(p.hand_low[0], p.hand_high[0]),
+                (hand[1] + d[1] * p.step_size).clamp(p.hand_low[1], p.hand_high[1]),
+            ];
+            let gap = distance(next, aim);
+            if gap < best.0 - 1e-6 {
+                best = (gap, k);
+            }
+        }
+        action[0] = best.1 as f32;
+        true
+    }
+
     fn oracle_distance(&self, obs: &[f32], goal: &[f32]) -> f32 {
         let hand = [obs[0], obs[1]];
         let puck = [obs[2], obs[3]];

@@ -560,3 +560,23 @@ fn random_pushing_never_puts_the_hand_or_the_puck_into_a_wall() {
     }
     assert!(puck_moved > 0, "random pushes reach the puck sometimes");
 }
+
+#[test]
+fn the_demonstrator_pushes_the_puck_round_both_walls_to_the_goal_within_the_horizon() {
+    let mut env = Pusher::new(PusherParams::default()).unwrap();
+    let goal = env.final_goal().to_vec();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut obs = [0.0f32; 4];
+    env.reset(&mut rng, &mut obs);
+    let mut action = [0.0f32];
+    let mut path = Vec::new();
+    let steps = (0..150).position(|_| {
+        assert!(env.demonstrate(&obs.clone(), &goal, &mut action));
+        let mut next = [0.0f32; 4];
+        env.step(Action::Discrete(action[0] as usize), &mut next);
+        obs = next;
+        path.push(obs);
+        env.success(&obs, &goal) >= 1.0
+    });
+    assert!(steps.is_some(), "ended at {obs:?}: {path:?}");
+}
