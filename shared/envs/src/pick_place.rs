@@ -1019,6 +1019,25 @@ impl Env for PickPlace {
         self.oracle_distance(obs, goal) < crate::CLOSE_TO_GOAL
     }
 
+    /// The structure built in stacking order: the first object not at its goal is picked
+    /// where it lies and placed at its goal's `(x, y)`; what is held is the object lifted
+    /// (its height the carry height) and goes to its own goal.
+    fn demonstrate(&self, obs: &[f32], goal: &[f32], action: &mut [f32]) -> bool {
+        let n = self.num_objects();
+        let xy = |v: &[f32], i: usize| [v[3 + 2 * i], v[4 + 2 * i]];
+        let target = if obs[2] > 0.5 {
+            let held = (0..n)
+                .find(|&i| obs[3 + 2 * n + i] >= CARRY_HEIGHT - 1e-3)
+                .unwrap_or(0);
+            xy(goal, held)
+        } else {
+            let next = self.placed_prefix(obs, goal).min(n - 1);
+            xy(obs, next)
+        };
+        action[..2].copy_from_slice(&target);
+        true
+    }
+
     fn oracle_distance(&self, obs: &[f32], goal: &[f32]) -> f32 {
         let n = self.num_objects();
         let i = self.placed_prefix(obs, goal).min(n - 1);

@@ -890,3 +890,19 @@ fn a_pick_place_goal_is_reached_when_hand_and_objects_match_it_in_xy_and_holding
     assert_eq!(env.success(&state, env.final_goal()), 0.25);
     assert!(!env.reached(&state, env.final_goal()));
 }
+
+#[test]
+fn the_demonstrator_builds_the_stack_and_the_castle_in_two_steps_per_object() {
+    for (name, mut env, horizon) in [("stacking", stacking(), 10), ("bandu", bandu(), 12)] {
+        let goal = env.final_goal().to_vec();
+        let mut obs = reset(&mut env, 0);
+        let mut action = [0.0f32; 2];
+        let n = (goal.len() - 3) / 2;
+        for _ in 0..2 * n {
+            assert!(env.demonstrate(&obs.clone(), &goal, &mut action));
+            obs = act(&mut env, action);
+        }
+        assert!(2 * n <= horizon);
+        assert_eq!(env.success(&obs, &goal), 1.0, "{name}: {obs:?}");
+    }
+}
