@@ -60,9 +60,10 @@ else
 fi
 printf 'timesteps,episodes,labels,eval_success,eval_distance,robust_success,robust_distance,wall_s\n0,0,0,0,1.5,0,1.5,0.5\n1000,20,%s,%s,0.8,%s,0.8,5\n' $((labels / 2)) $mid $mid > "$dir/metrics.csv"
 if [ -e "$ctl/hang-$id" ]; then
-  echo $$ > "$ctl/pid-$id"
-  # An ignored signal stays ignored across exec.
+  # Deaf before the pid is out: the test kills the runner (whose death sends SIGTERM) as soon
+  # as it reads the pid. An ignored signal stays ignored across exec.
   [ -e "$ctl/deaf-$id" ] && trap '' TERM
+  echo $$ > "$ctl/pid-$id"
   exec sleep 60
 fi
 if [ -e "$ctl/fail-$id" ]; then
