@@ -10,7 +10,7 @@ fn repo() -> &'static Path {
 }
 
 #[test]
-fn d10_is_six_benchmarks_three_methods_and_four_seeds_at_the_configs_own_budgets() {
+fn d10_is_six_benchmarks_eight_methods_and_four_seeds_at_the_configs_own_budgets() {
     let grid = Grid::load(&repo().join("configs/experiments/d10.toml"), None).unwrap();
     let names: Vec<&str> = grid.benchmarks.iter().map(|b| b.name.as_str()).collect();
     assert_eq!(
@@ -24,9 +24,21 @@ fn d10_is_six_benchmarks_three_methods_and_four_seeds_at_the_configs_own_budgets
             "bandu"
         ]
     );
-    assert_eq!(grid.methods, ["huge", "gcsl", "oracle"]);
+    assert_eq!(
+        grid.methods,
+        [
+            "huge",
+            "gcsl",
+            "oracle",
+            "ppo_sparse",
+            "ppo_dense",
+            "human_preferences",
+            "ddl",
+            "go_explore"
+        ]
+    );
     assert_eq!(grid.seeds, [100, 101, 102, 103]);
-    assert_eq!(grid.cells.len(), 6 * 3 * 4);
+    assert_eq!(grid.cells.len(), 6 * 8 * 4);
     for cell in &grid.cells {
         let own = RunConfig::load(&cell.config, &[]).unwrap();
         assert_eq!(cell.budget, own.run.timesteps, "{}", cell.id());
@@ -58,5 +70,33 @@ fn smoke_is_four_small_four_rooms_cells() {
         assert_eq!(config.selector.hidden, [64, 64]);
         assert_eq!(config.run.algorithm.name(), cell.method);
         assert!(cell.lockstep);
+    }
+}
+
+#[test]
+fn every_shipped_experiment_file_loads_and_every_cell_config_validates() {
+    let dir = repo().join("configs/experiments");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 10, "{files:?}");
+    for file in files {
+        let grid = Grid::load(&file, None).unwrap_or_else(|e| panic!("{}: {e:#}", file.display()));
+        for cell in &grid.cells {
+            let config = RunConfig::load(&cell.config, &cell.overrides)
+                .unwrap_or_else(|e| panic!("{} {}: {e:#}", file.display(), cell.id()));
+            assert_eq!(config.run.timesteps, cell.budget, "{}", cell.id());
+            if let Some(demos) = &config.run.demos {
+                assert!(
+                    repo().join(demos).is_file(),
+                    "{}: {}",
+                    cell.id(),
+                    demos.display()
+                );
+            }
+        }
     }
 }
