@@ -47,7 +47,7 @@ pub fn write_demos(
     let start = vec![0.0f32; worker.spec().obs_dim];
     if !demonstrator.demonstrate(&start, demonstrator.final_goal(), &mut probe) {
         bail!(
-            "{env} has no scripted demonstrator (every benchmark but the kitchen has); record demonstrations another \
+            "{env} has no scripted demonstrator; record demonstrations another \
              way and write them in the replay file format"
         );
     }

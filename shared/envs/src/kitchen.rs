@@ -715,6 +715,80 @@ impl Env for Kitchen {
         &self.goal
     }
 
+    /// The tasks in order, each as a person would: the slide cabinet from left of its handle,
+    /// pushed right; the microwave and then the hinge cabinet from behind their lips, the
+    /// end effector following the door's back as it opens. Which task and which leg is read
+    /// off the joints and the end effector's place.
+    fn demonstrate(&self, obs: &[f32], _goal: &[f32], action: &mut [f32]) -> bool {
+        let p = &self.params;
+        let e = [obs[EE], obs[EE + 1], obs[EE + 2]];
+        let done = |task: usize| {
+            (obs[TASK_JOINTS[task]] - p.targets[task]).abs() < p.thresholds[task] * 0.5
+        };
+        let step = p.step_size;
+        let towards = |target: [f32; 3], band: f32| {
+            let mut s = [0; 3];
+            for d in 0..3 {
+                let diff = target[d] - e[d];
+                if diff.abs() > band {
+                    s[d] = if diff > 0.0 { 1 } else { -1 };
+                }
+            }
+            s
+        };
+        let near = |target: [f32; 3]| (0..3).all(|d| (target[d] - e[d]).abs() <= 0.5 * step);
+        // Where the ball touches the back of a revolute door at angle `q`, near its free end.
+        let behind_door = |j: usize, q: f32, z: f32| {
+            let (h, dir, len) = if j == HINGE {
+                (HINGE_HINGE, -1.0, HINGE_DOOR_LENGTH)
+            } else {
+                (MICROWAVE_HINGE, 1.0, MICROWAVE_DOOR_LENGTH)
+            };
+            let (s, c) = q.sin_cos();
+            let (a, b) = (dir * (len - 0.03), DOOR_HALF_THICKNESS + p.ee_radius);
+            [h[0] + c * a - s * b, h[1] + s * a + c * b, z]
+        };
+        let signs = if !done(0) {
+            let approach = [-0.16, 0.66, 2.6];
+            // The handle bar spans x -0.09 to -0.07 (SLIDE_HANDLE): the ball touches its left
+            // face from x -0.12.
+            if obs[SLIDE] < 0.01 && !near(approach) && e[0] < -0.125 {
+                towards(approach, 0.5 * step)
+            } else if obs[SLIDE] < 0.01 && e[0] > -0.05 {
+                // Right of the handle with the door still closed: back round to its left.
+                towards([-0.16, 0.60, 2.6], 0.5 * step)
+            } else {
+                let mut s = towards([e[0], 0.66, 2.6], 0.5 * step);
+                s[0] = 1;
+                s
+            }
+        } else if !done(1) {
+            // Beside the microwave's right side, behind its door's lip, at the lip's height.
+            let approach = [-0.55, 0.56, 1.8];
+            let placed = (e[2] - 1.8).abs() < 0.03
+                && (-0.66..-0.5).contains(&e[0])
+                && (0.45..0.6).contains(&e[1]);
+            if obs[MICROWAVE] > -0.02 && !near(approach) && !placed {
+                towards(approach, 0.5 * step)
+            } else {
+                towards(behind_door(MICROWAVE, obs[MICROWAVE] - 0.3, 1.8), 0.01)
+            }
+        } else {
+            // Left of the hinge cabinet, behind its door's lip.
+            let approach = [-0.63, 0.74, 2.6];
+            let placed = (e[2] - 2.6).abs() < 0.03
+                && (-0.7..-0.5).contains(&e[0])
+                && (0.62..0.8).contains(&e[1]);
+            if obs[HINGE] < 0.02 && !near(approach) && !placed {
+                towards(approach, 0.5 * step)
+            } else {
+                towards(behind_door(HINGE, obs[HINGE] + 0.3, 2.6), 0.01)
+            }
+        };
+        action[0] = action_of(signs) as f32;
+        true
+    }
+
     fn oracle_distance(&self, obs: &[f32], goal: &[f32]) -> f32 {
         let i = self.done_prefix(obs, goal).min(2);
         let j = TASK_JOINTS[i];

@@ -596,3 +596,24 @@ fn an_evaluation_ends_near_the_kitchen_goal_by_joints_and_hand_whatever_the_flag
     near[MICROWAVE] += 0.05;
     assert!(!env.close_to_goal(&near, &g), "0.06 from the goal");
 }
+
+#[test]
+fn the_demonstrator_opens_all_three_in_order_within_the_horizon() {
+    let mut env = Kitchen::default();
+    let goal = env.final_goal().to_vec();
+    let mut obs: Obs = [0.0; OBS_DIM];
+    env.reset(&mut ChaCha8Rng::seed_from_u64(0), &mut obs);
+    let mut action = [0.0f32];
+    let mut trace = Vec::new();
+    let steps = (0..KITCHEN_HORIZON).position(|_| {
+        assert!(env.demonstrate(&obs.clone(), &goal, &mut action));
+        env.step(Action::Discrete(action[0] as usize), &mut obs);
+        trace.push((action[0], obs[SLIDE], obs[MICROWAVE], obs[HINGE], ee(&obs)));
+        env.success(&obs, &goal) >= 1.0
+    });
+    assert!(
+        steps.is_some(),
+        "{:?}",
+        &trace[trace.len().saturating_sub(40)..]
+    );
+}

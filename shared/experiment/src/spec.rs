@@ -59,7 +59,9 @@ struct BenchmarkEntry {
 #[serde(deny_unknown_fields)]
 struct MethodEntry {
     name: String,
-    /// Overrides for this method, applied last (after the benchmark's and the budget).
+    /// Overrides for this method, applied last (after the benchmark's and the budget);
+    /// `{benchmark}` in one stands for the benchmark's name (per-benchmark demonstrations:
+    /// `run.demos="configs/demos/{benchmark}.safetensors"`).
     #[serde(default)]
     set: Vec<String>,
     /// Overrides the experiment's `lockstep` for this method.
@@ -263,7 +265,12 @@ impl Grid {
                 if let Some(budget) = entry.budget {
                     overrides.push(format!("run.timesteps={budget}"));
                 }
-                overrides.extend(method.set.iter().cloned());
+                overrides.extend(
+                    method
+                        .set
+                        .iter()
+                        .map(|s| s.replace("{benchmark}", &bench.name)),
+                );
                 let config = match RunConfig::load(&bench.config, &overrides) {
                     Ok(c) => c,
                     Err(e) => {

@@ -10,7 +10,7 @@ fn repo() -> &'static Path {
 }
 
 #[test]
-fn d10_is_six_benchmarks_eight_methods_and_four_seeds_at_the_configs_own_budgets() {
+fn d10_is_six_benchmarks_ten_methods_and_four_seeds_at_the_configs_own_budgets() {
     let grid = Grid::load(&repo().join("configs/experiments/d10.toml"), None).unwrap();
     let names: Vec<&str> = grid.benchmarks.iter().map(|b| b.name.as_str()).collect();
     assert_eq!(
@@ -34,18 +34,33 @@ fn d10_is_six_benchmarks_eight_methods_and_four_seeds_at_the_configs_own_budgets
             "ppo_dense",
             "human_preferences",
             "ddl",
-            "go_explore"
+            "go_explore",
+            "bc",
+            "bc_huge"
         ]
     );
     assert_eq!(grid.seeds, [100, 101, 102, 103]);
-    assert_eq!(grid.cells.len(), 6 * 8 * 4);
+    assert_eq!(grid.cells.len(), 6 * 10 * 4);
     for cell in &grid.cells {
         let own = RunConfig::load(&cell.config, &[]).unwrap();
         assert_eq!(cell.budget, own.run.timesteps, "{}", cell.id());
         // The table is the distance at the end of the budget.
         let config = RunConfig::load(&cell.config, &cell.overrides).unwrap();
         assert!(!config.run.stop_on_success, "{}", cell.id());
-        assert_eq!(config.run.algorithm.name(), cell.method, "{}", cell.id());
+        // BC + HUGE is HUGE from the benchmark's own demonstrations.
+        let algorithm = cell
+            .method
+            .strip_suffix("_huge")
+            .map_or(cell.method.as_str(), |_| "huge");
+        assert_eq!(config.run.algorithm.name(), algorithm, "{}", cell.id());
+        let demos = format!("configs/demos/{}.safetensors", cell.benchmark);
+        let with_demos = cell.method.starts_with("bc");
+        assert_eq!(
+            config.run.demos.as_deref() == Some(Path::new(&demos)),
+            with_demos,
+            "{}",
+            cell.id()
+        );
         assert!(cell.lockstep);
     }
 }
