@@ -105,27 +105,32 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
     let mut stall: Option<(Instant, u64)> = None;
     // Episodes whose updates the learner is taken to owe (reset when it is forgiven).
     let mut paced_from = 0u64;
-    // Returns true when new policy weights were loaded.
-    let load_latest = |worker: &mut RolloutWorker| -> Result<bool> {
-        let mut got_policy = false;
+    // Returns which of the policy and the selector sent new weights.
+    let load_latest = |worker: &mut RolloutWorker| -> Result<(bool, bool)> {
+        let mut got = (false, false);
         if let Some(v) = policy.receive_latest()? {
             worker.load_weights(Model::Policy, v.version(), v.weights())?;
-            got_policy = true;
+            got.0 = true;
         }
         if let Some(v) = selector.receive_latest()? {
             worker.load_weights(Model::Selector, v.version(), v.weights())?;
+            got.1 = true;
         }
-        Ok(got_policy)
+        Ok(got)
     };
-    // Start once the learner's weights are in (every worker acts with the learner's network)
-    // and both consumers listen (a trajectory published to nobody would be lost).
-    let mut have_policy = false;
-    while !(have_policy && trajectories.consumers() >= 2) && !rt.should_stop() {
+    // Start once the learner's and the selector trainer's first weights are in: each of them
+    // subscribes to trajectories before it publishes, so both listen then (a trajectory
+    // published to nobody would be lost). Counting the topic's subscribers instead would take
+    // an outside reader for one of them.
+    let (mut have_policy, mut have_selector) = (false, false);
+    while !(have_policy && have_selector) && !rt.should_stop() {
         waiter.wait(
-            &[&policy as &dyn WakeSource],
+            &[&policy as &dyn WakeSource, &selector],
             Duration::from_millis(50).min(rt.until_next_beat().max(Duration::from_millis(1))),
         )?;
-        have_policy |= load_latest(&mut worker)?;
+        let (policy_now, selector_now) = load_latest(&mut worker)?;
+        have_policy |= policy_now;
+        have_selector |= selector_now;
         rt.beat()?;
     }
     while !rt.should_stop() {
