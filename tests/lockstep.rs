@@ -506,3 +506,31 @@ fn bc_plus_huge_starts_its_episodes_from_the_pretrained_policy_and_a_warm_select
     );
     assert!(outcome.summary.episodes > 0 && outcome.summary.labels > 0);
 }
+
+#[test]
+fn a_selector_frozen_by_distance_asks_no_labels_once_exploration_got_that_close() {
+    let labels_with = |freeze: Option<&str>| {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = RunDir::create(&dir.path().join("frozen")).unwrap();
+        let mut overrides = TINY.to_vec();
+        overrides.extend(freeze);
+        run_lockstep(
+            &config(&overrides),
+            0,
+            &run_dir,
+            &AtomicBool::new(false),
+            &mut Silent,
+        )
+        .unwrap()
+        .summary
+        .labels
+    };
+    assert!(labels_with(None) > 0);
+    // Every state is within 100 of the goal: frozen before the first round.
+    assert_eq!(labels_with(Some("labels.freeze_below_distance=100.0")), 0);
+    // Nothing comes within 0.001 in 1,500 steps: rounds as usual.
+    assert_eq!(
+        labels_with(Some("labels.freeze_below_distance=0.001")),
+        labels_with(None)
+    );
+}

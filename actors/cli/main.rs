@@ -422,6 +422,12 @@ fn real_main() -> Result<()> {
                     config.run.algorithm.name()
                 );
             }
+            if config.labels.freeze_below_distance.is_some() && !lockstep {
+                bail!(
+                    "labels.freeze_below_distance: the frozen-selector ablation runs in one \
+                     process; add --lockstep"
+                );
+            }
             if config.run.algorithm == huge_config::Algorithm::Bc && !lockstep {
                 bail!(
                     "run.algorithm = \"bc\" runs no episodes, so there is no pipeline to run; add \

@@ -153,8 +153,13 @@ pub fn run_lockstep(
             rollout.on_snapshot(&policy_snapshot)?;
         }
 
-        // 3. A label round: queries, answers, Bradley-Terry training, new selector weights.
-        if schedule.label_round_after(episode) {
+        // 3. A label round: queries, answers, Bradley-Terry training, new selector weights
+        //    (none once frozen, for the E.16 ablation).
+        let frozen = config
+            .labels
+            .freeze_below_distance
+            .is_some_and(|d| rollout.best_explored_distance() < d);
+        if schedule.label_round_after(episode) && !frozen {
             for query in selector.make_queries(schedule.labels_per_round) {
                 let label = labeller.answer(&query);
                 selector.on_label(&label);

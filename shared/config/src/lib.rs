@@ -541,6 +541,12 @@ pub struct LabelConfig {
     /// Which pairs are asked.
     #[serde(default)]
     pub strategy: QueryStrategy,
+    /// An ablation (Appendix E.16), lockstep only: no label round once a training state came
+    /// within this oracle distance of the task's goal (the selector keeps the weights it
+    /// has). Four Rooms: 1.10, 0.67 and 0.25 are the first steps into rooms 1, 2 and 3 (past
+    /// the doors at 1.104, 0.679 and 0.255 from the goal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub freeze_below_distance: Option<f32>,
     /// `strategy = "uncertain"`: candidate pairs drawn per query asked.
     #[serde(default = "candidate_pairs_default")]
     pub candidate_pairs: usize,

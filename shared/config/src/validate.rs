@@ -435,6 +435,9 @@ impl RunConfig {
             None,
         )?;
         seconds("labels.every_seconds", b.every_seconds, Low::AtLeast(0.0))?;
+        if let Some(d) = b.freeze_below_distance {
+            real32("labels.freeze_below_distance", d, Low::Above(0.0), None)?;
+        }
         count(
             "labels.candidate_pairs",
             b.candidate_pairs,
