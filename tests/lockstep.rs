@@ -534,3 +534,21 @@ fn a_selector_frozen_by_distance_asks_no_labels_once_exploration_got_that_close(
         labels_with(None)
     );
 }
+
+#[test]
+fn labelled_goal_spends_each_rounds_comparisons_on_one_knockout_for_the_next_frontier_goal() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("labelled")).unwrap();
+    let mut overrides = TINY.to_vec();
+    overrides.extend_from_slice(&["run.algorithm=labelled_goal", "labels.per_round=4"]);
+    let config = config(&overrides);
+    let outcome = run_lockstep(&config, 0, &run_dir, &AtomicBool::new(false), &mut Silent).unwrap();
+    let s = &outcome.summary;
+    // Four comparisons pick one of five candidates, at HUGE's label rounds.
+    let random = config.rollout.random_episodes as u64;
+    let rounds = (0..s.episodes)
+        .filter(|e| *e > random && e % 3 == 0)
+        .count() as u64;
+    assert!(rounds >= 2, "{s:?}");
+    assert_eq!(s.labels, 4 * rounds, "{s:?}");
+}

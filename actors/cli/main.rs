@@ -422,6 +422,11 @@ fn real_main() -> Result<()> {
                     config.run.algorithm.name()
                 );
             }
+            if config.run.algorithm == huge_config::Algorithm::LabelledGoal && !lockstep {
+                bail!(
+                    "run.algorithm = \"labelled_goal\" runs in one process for now; add --lockstep"
+                );
+            }
             if config.labels.freeze_below_distance.is_some() && !lockstep {
                 bail!(
                     "labels.freeze_below_distance: the frozen-selector ablation runs in one \

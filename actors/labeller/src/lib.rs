@@ -47,6 +47,27 @@ impl SyntheticLabeller {
         (d(&query.left), d(&query.right))
     }
 
+    /// The candidate the labeller finds closest to `goal` by a knockout: each of the
+    /// `candidates.len() - 1` comparisons keeps the one it answers closer ("don't know" keeps
+    /// the one standing). Returns its index; `answered` grows by the comparisons.
+    pub fn pick_closest(&mut self, candidates: &[Vec<f32>], goal: &[f32]) -> usize {
+        let mut champion = 0;
+        for (i, challenger) in candidates.iter().enumerate().skip(1) {
+            let query = Query {
+                id: self.answered,
+                goal: goal.to_vec(),
+                left: candidates[champion].clone(),
+                right: challenger.clone(),
+                policy_version: 0,
+                selector_version: 0,
+            };
+            if self.answer(&query).answer == huge_protocol::Answer::Right {
+                champion = i;
+            }
+        }
+        champion
+    }
+
     pub fn answer(&mut self, query: &Query) -> Label {
         let mut noisy = |state: &[f32]| {
             let d = self.env.oracle_distance(state, &query.goal);

@@ -127,6 +127,8 @@ pub struct RolloutWorker {
     obs: Vec<f32>,
     candidates: Vec<f32>,
     scores: Vec<f32>,
+    /// `labelled_goal` only: the state the labeller last picked.
+    labelled_goal: Option<Vec<f32>>,
     /// How often training states fell in each goal-space cell: Go-Explore's goal choice, and
     /// every run's coverage ([`visited_cells`](Self::visited_cells)).
     visits: VisitCounts,
@@ -190,6 +192,7 @@ impl RolloutWorker {
             candidates: Vec::new(),
             scores: Vec::new(),
             visits: VisitCounts::new(config.rollout.visit_cell),
+            labelled_goal: None,
         }
     }
 
@@ -530,6 +533,28 @@ impl RolloutWorker {
         self.recent.push_back(trajectory.clone());
     }
 
+    /// `n` states drawn as frontier candidates are (from the recent trajectories' last
+    /// states), for a labeller to choose among (`labelled_goal`); none before any episode.
+    pub fn draw_candidate_states(&mut self, n: usize) -> Vec<Vec<f32>> {
+        if self.recent.is_empty() {
+            return Vec::new();
+        }
+        let last = self.settings.rollout.candidate_last_steps;
+        (0..n)
+            .map(|_| {
+                let t = &self.recent[self.rng.gen_range(0..self.recent.len())];
+                let states = t.len() + 1;
+                t.state(self.rng.gen_range(states.saturating_sub(last)..states))
+                    .to_vec()
+            })
+            .collect()
+    }
+
+    /// The frontier goal `labelled_goal` commands from now on: the goal-space part of `state`.
+    pub fn set_labelled_goal(&mut self, state: &[f32]) {
+        self.labelled_goal = Some(state.to_vec());
+    }
+
     /// Picks the commanded goal for the next episodes.
     fn choose_goal(&mut self) {
         let r = &self.settings.rollout;
@@ -540,6 +565,20 @@ impl RolloutWorker {
         if command_final {
             self.commanded_goal = final_goal;
             self.frontier_goal_distance = f32::NAN;
+            return;
+        }
+        if self.settings.algorithm == Algorithm::LabelledGoal {
+            // The labeller's latest pick; the task's goal until the first.
+            match &self.labelled_goal {
+                Some(state) => {
+                    self.frontier_goal_distance = self.env.oracle_distance(state, &final_goal);
+                    self.commanded_goal = self.spec.goal_of(state).to_vec();
+                }
+                None => {
+                    self.commanded_goal = final_goal;
+                    self.frontier_goal_distance = f32::NAN;
+                }
+            }
             return;
         }
         // Candidates: uniform over the recent trajectories, then over the last states of each.

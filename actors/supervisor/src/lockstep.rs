@@ -61,7 +61,7 @@ pub fn run_lockstep(
     let mut selector = SelectorActor::new(
         &config,
         spec.obs_dim,
-        final_goal,
+        final_goal.clone(),
         role_seed(seed, SeedRole::Selector, 0),
         0,
     )?;
@@ -126,6 +126,9 @@ pub fn run_lockstep(
     };
     evaluate(&mut rollout, progress, (0, 0, 0))?;
 
+    let labelled_goal = config.run.algorithm == Algorithm::LabelledGoal;
+    // Comparisons spent on labelled_goal's picks (HUGE's are the selector's counts).
+    let mut picked_labels = 0u64;
     let mut interrupted = false;
     let mut last_eval_episode = 0;
     while charged < episodes_budget {
@@ -159,7 +162,16 @@ pub fn run_lockstep(
             .labels
             .freeze_below_distance
             .is_some_and(|d| rollout.best_explored_distance() < d);
-        if schedule.label_round_after(episode) && !frozen {
+        if schedule.label_round_after(episode) && !frozen && labelled_goal {
+            // labelled_goal: the round's comparisons pick the next frontier goal itself.
+            let candidates = rollout.draw_candidate_states(schedule.labels_per_round + 1);
+            if !candidates.is_empty() {
+                let before = labeller.answered;
+                let pick = labeller.pick_closest(&candidates, &final_goal);
+                picked_labels += labeller.answered - before;
+                rollout.set_labelled_goal(&candidates[pick]);
+            }
+        } else if schedule.label_round_after(episode) && !frozen {
             for query in selector.make_queries(schedule.labels_per_round) {
                 let label = labeller.answer(&query);
                 selector.on_label(&label);
@@ -176,7 +188,11 @@ pub fn run_lockstep(
             let solved = evaluate(
                 &mut rollout,
                 progress,
-                (timesteps, episodes, selector.counts.answered()),
+                (
+                    timesteps,
+                    episodes,
+                    selector.counts.answered() + picked_labels,
+                ),
             )?;
             if config.run.stop_on_success && solved {
                 break;
@@ -190,7 +206,11 @@ pub fn run_lockstep(
         evaluate(
             &mut rollout,
             progress,
-            (timesteps, episodes, selector.counts.answered()),
+            (
+                timesteps,
+                episodes,
+                selector.counts.answered() + picked_labels,
+            ),
         )?;
     }
     save_checkpoints(run_dir, &learner, &selector, uses_selector)?;

@@ -29,7 +29,7 @@ use huge_learn::net::NetConfig;
 use huge_learn::policy::ActionKind;
 use huge_learn::ppo::Ppo;
 use huge_learn::selector::GoalSelector;
-use huge_protocol::{Answer, EpisodeKind, Query, Trajectory};
+use huge_protocol::{EpisodeKind, Trajectory};
 use huge_rollout::RolloutWorker;
 use huge_runtime::{role_seed, RunDir, SeedRole};
 use huge_selector::SelectorActor;
@@ -369,24 +369,10 @@ impl Ddl {
             let first = (t.len() + 1).saturating_sub(self.candidate_last_steps);
             t.state(rng.gen_range(first..=t.len())).to_vec()
         };
-        let mut champion = draw(rng);
-        for id in 0..comparisons as u64 {
-            let challenger = draw(rng);
-            let query = Query {
-                id,
-                goal: self.task_goal.clone(),
-                left: champion,
-                right: challenger,
-                policy_version: 0,
-                selector_version: 0,
-            };
-            let label = self.labeller.answer(&query);
-            self.labels += 1;
-            champion = match label.answer {
-                Answer::Right => label.query.right,
-                _ => label.query.left,
-            };
-        }
+        let candidates: Vec<Vec<f32>> = (0..=comparisons).map(|_| draw(rng)).collect();
+        let before = self.labeller.answered;
+        let champion = &candidates[self.labeller.pick_closest(&candidates, &self.task_goal)];
+        self.labels += self.labeller.answered - before;
         self.commanded
             .copy_from_slice(&champion[self.goal_range.clone()]);
     }

@@ -251,6 +251,10 @@ pub enum Algorithm {
     /// knockout of pairwise comparisons), rewarded by progress under a distance model learned
     /// from step gaps within trajectories (`[ddl]`).
     Ddl,
+    /// HUGE without its selector (Appendix E.18's non-parametric choice): at each label
+    /// round a knockout of `labels.per_round` comparisons among recent states picks the one
+    /// the labeller finds closest, and it is the frontier goal until the next round.
+    LabelledGoal,
     /// Behaviour cloning: the policy trained on `run.demos` (`bc.updates` GCSL updates), no
     /// episodes of its own. BC + HUGE is `huge` with `run.demos` set.
     Bc,
@@ -272,6 +276,7 @@ impl Algorithm {
             Algorithm::HumanPreferences => "human_preferences",
             Algorithm::Ddl => "ddl",
             Algorithm::Bc => "bc",
+            Algorithm::LabelledGoal => "labelled_goal",
             Algorithm::GoExplore => "go_explore",
         }
     }
@@ -290,6 +295,9 @@ impl Algorithm {
             }
             Algorithm::Ddl => "comparisons from the labeller, to pick the goal PPO is sent to",
             Algorithm::Bc => "the demonstrations of run.demos, and nothing else",
+            Algorithm::LabelledGoal => {
+                "comparisons from the labeller, to pick the frontier goal itself (no selector)"
+            }
             Algorithm::GoExplore => "nothing else: visit counts choose frontier goals",
         }
     }
@@ -309,7 +317,10 @@ impl Algorithm {
     pub fn learns_from_labels(self) -> bool {
         matches!(
             self,
-            Algorithm::Huge | Algorithm::HumanPreferences | Algorithm::Ddl
+            Algorithm::Huge
+                | Algorithm::HumanPreferences
+                | Algorithm::Ddl
+                | Algorithm::LabelledGoal
         )
     }
 }
