@@ -552,3 +552,27 @@ fn labelled_goal_spends_each_rounds_comparisons_on_one_knockout_for_the_next_fro
     assert!(rounds >= 2, "{s:?}");
     assert_eq!(s.labels, 4 * rounds, "{s:?}");
 }
+
+#[test]
+fn the_heatmaps_show_the_saved_selector_and_the_oracle_over_four_rooms() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("heat")).unwrap();
+    run_lockstep(
+        &config(TINY),
+        0,
+        &run_dir,
+        &AtomicBool::new(false),
+        &mut Silent,
+    )
+    .unwrap();
+    let out = dir.path().join("maps");
+    let h = huge::heatmap::write_heatmaps(&run_dir.path, &out, 2).unwrap();
+    for png in [&h.selector_png, &h.oracle_png] {
+        let bytes = std::fs::read(png).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        // 128 x 128: the IHDR chunk's width and height.
+        assert_eq!(&bytes[16..24], &[0, 0, 0, 128, 0, 0, 0, 128]);
+    }
+    assert!(h.score_range.0 < h.score_range.1, "{h:?}");
+    assert!((0.0..=1.0).contains(&h.agreement), "{h:?}");
+}

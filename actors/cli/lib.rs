@@ -6,9 +6,11 @@
 //! - [`status_view`]: `huge status`, the live actors of a pipeline run.
 //! - [`actor`]: `huge actor ROLE`, what the supervisor starts.
 //! - [`demos`]: `huge demos`, demonstrations for the BC baselines.
+//! - [`heatmap`]: `huge heatmap`, the goal selector's scores over Four Rooms beside the oracle's.
 
 pub mod actor;
 pub mod demos;
 pub mod evaluate;
+pub mod heatmap;
 pub mod inspect;
 pub mod status_view;

@@ -209,6 +209,16 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
     },
+    /// Four Rooms: the saved goal selector's scores over the arena beside the oracle's
+    /// distance, as selector.png and oracle.png in --out (yellow: closer to the goal).
+    Heatmap {
+        run_dir: PathBuf,
+        #[arg(long, default_value = "heatmap")]
+        out: PathBuf,
+        /// Screen pixels per map pixel (the maps are 64x64).
+        #[arg(long, default_value_t = 4)]
+        scale: u32,
+    },
     /// Check a config without running anything.
     Check {
         config: PathBuf,
@@ -392,6 +402,23 @@ fn real_main() -> Result<()> {
                 r.env,
                 r.steps,
                 r.successes
+            );
+            Ok(())
+        }
+        Command::Heatmap {
+            run_dir,
+            out,
+            scale,
+        } => {
+            let h = huge::heatmap::write_heatmaps(&run_dir, &out, scale)?;
+            println!(
+                "{} and {}: the selector orders {:.1} % of pixel pairs as the oracle does \
+                 (scores {:.2} to {:.2})",
+                h.selector_png.display(),
+                h.oracle_png.display(),
+                100.0 * h.agreement,
+                h.score_range.0,
+                h.score_range.1
             );
             Ok(())
         }
