@@ -20,6 +20,18 @@ fn config(overrides: &[&str]) -> RunConfig {
     .unwrap()
 }
 
+/// Label rounds in `episodes` episodes, counted by hand: one after each episode `e` past the
+/// random ones with `e % labels.every_episodes == 0`.
+fn label_rounds(config: &RunConfig, episodes: u64) -> u64 {
+    let (random, every) = (
+        config.rollout.random_episodes as u64,
+        config.labels.every_episodes as u64,
+    );
+    (0..episodes)
+        .filter(|e| *e > random && e % every == 0)
+        .count() as u64
+}
+
 /// Small networks and a short budget: the schedule is the paper's, the sizes are a test's.
 const TINY: &[&str] = &[
     "learner.hidden=[32, 32]",
@@ -396,10 +408,7 @@ fn a_human_preferences_run_asks_the_labeller_on_the_schedule_and_keeps_its_rewar
     let s = &outcome.summary;
     // A round after each episode e past the random ones with e % labels.every_episodes == 0
     // (as HUGE's schedule), 4 comparisons each.
-    let random = config.rollout.random_episodes as u64;
-    let rounds = (0..s.episodes)
-        .filter(|e| *e > random && e % 3 == 0)
-        .count() as u64;
+    let rounds = label_rounds(&config, s.episodes);
     assert!(rounds >= 2, "{s:?}");
     assert_eq!(s.labels, 4 * rounds, "{s:?}");
     assert!(run_dir.checkpoint("selector").is_file());
@@ -423,10 +432,7 @@ fn a_ddl_run_spends_one_comparison_per_knockout_match_at_each_label_round() {
             .unwrap();
     let s = &outcome.summary;
     // Four comparisons pick one goal among five recent states, at HUGE's label rounds.
-    let random = config.rollout.random_episodes as u64;
-    let rounds = (0..s.episodes)
-        .filter(|e| *e > random && e % 3 == 0)
-        .count() as u64;
+    let rounds = label_rounds(&config, s.episodes);
     assert!(rounds >= 2, "{s:?}");
     assert_eq!(s.labels, 4 * rounds, "{s:?}");
 }
@@ -545,10 +551,7 @@ fn labelled_goal_spends_each_rounds_comparisons_on_one_knockout_for_the_next_fro
     let outcome = run_lockstep(&config, 0, &run_dir, &AtomicBool::new(false), &mut Silent).unwrap();
     let s = &outcome.summary;
     // Four comparisons pick one of five candidates, at HUGE's label rounds.
-    let random = config.rollout.random_episodes as u64;
-    let rounds = (0..s.episodes)
-        .filter(|e| *e > random && e % 3 == 0)
-        .count() as u64;
+    let rounds = label_rounds(&config, s.episodes);
     assert!(rounds >= 2, "{s:?}");
     assert_eq!(s.labels, 4 * rounds, "{s:?}");
 }

@@ -7,6 +7,7 @@
 //! task when it may sample, as its training episodes do.
 
 use anyhow::{bail, Context, Result};
+use huge_config::RunConfig;
 use huge_rollout::{EvalStart, RolloutWorker};
 use huge_runtime::run_dir::SolvedEvaluation;
 use huge_runtime::RunDir;
@@ -59,19 +60,10 @@ pub struct Replay {
 /// changed since.
 pub fn replay_solved(run_dir: &Path) -> Result<Replay> {
     let run = RunDir::at(run_dir);
-    let checkpoint = run.solved_policy();
-    if !checkpoint.exists() {
-        bail!(
-            "{}: no evaluation of this run has reached run.success_threshold",
-            checkpoint.display()
-        );
-    }
+    let checkpoint = saved_policy(&run, true)?;
     let recorded = run.read_solved_evaluation()?;
     let config = run.read_config(&[])?;
-    let guard = huge_learn::init_torch(0, config.runtime.torch_threads);
-    let mut worker = RolloutWorker::new(0, &config, 0);
-    drop(guard);
-    worker.load_policy_checkpoint(&checkpoint)?;
+    let mut worker = acting_with(&config, &checkpoint, 0)?;
     let replayed = worker.evaluate_seeded(
         recorded.seed,
         recorded.paper_episodes,
@@ -101,24 +93,8 @@ impl fmt::Display for Replay {
     }
 }
 
-/// Runs the episodes `options` asks for with a policy saved in `run_dir`.
-pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluation> {
-    let EvalOptions {
-        solved,
-        overrides,
-        episodes,
-        greedy_prob,
-        seed,
-        frames,
-    } = *options;
-    if !(0.0..=1.0).contains(&greedy_prob) {
-        bail!("--greedy-prob {greedy_prob}: expected a probability in [0, 1]");
-    }
-    if episodes == 0 {
-        bail!("--episodes 0: expected at least 1");
-    }
-    let run = RunDir::at(run_dir);
-    let config = run.read_config(overrides)?;
+/// The run's solved policy (`solved`) or the learner's latest, refused by name when absent.
+fn saved_policy(run: &RunDir, solved: bool) -> Result<std::path::PathBuf> {
     let checkpoint = if solved {
         run.solved_policy()
     } else {
@@ -137,10 +113,38 @@ pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluat
             checkpoint.display()
         );
     }
+    Ok(checkpoint)
+}
+
+/// A rollout worker of `config` acting with the weights of `checkpoint`.
+fn acting_with(config: &RunConfig, checkpoint: &Path, seed: u64) -> Result<RolloutWorker> {
     let guard = huge_learn::init_torch(seed, config.runtime.torch_threads);
-    let mut worker = RolloutWorker::new(0, &config, seed);
+    let mut worker = RolloutWorker::new(0, config, seed);
     drop(guard);
-    worker.load_policy_checkpoint(&checkpoint)?;
+    worker.load_policy_checkpoint(checkpoint)?;
+    Ok(worker)
+}
+
+/// Runs the episodes `options` asks for with a policy saved in `run_dir`.
+pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluation> {
+    let EvalOptions {
+        solved,
+        overrides,
+        episodes,
+        greedy_prob,
+        seed,
+        frames,
+    } = *options;
+    if !(0.0..=1.0).contains(&greedy_prob) {
+        bail!("--greedy-prob {greedy_prob}: expected a probability in [0, 1]");
+    }
+    if episodes == 0 {
+        bail!("--episodes 0: expected at least 1");
+    }
+    let run = RunDir::at(run_dir);
+    let config = run.read_config(overrides)?;
+    let checkpoint = saved_policy(&run, solved)?;
+    let mut worker = acting_with(&config, &checkpoint, seed)?;
     let spec = worker.spec().clone();
     let n = spec.num_subtasks;
     let mut e = Evaluation {

@@ -22,6 +22,16 @@ pub struct SyntheticSettings {
     pub min_difference: f32,
 }
 
+impl SyntheticSettings {
+    /// The run's `[labels]` noise and minimum difference.
+    pub fn of(config: &huge_config::RunConfig) -> Self {
+        SyntheticSettings {
+            noise_std: config.labels.noise_std,
+            min_difference: config.labels.min_difference,
+        }
+    }
+}
+
 pub struct SyntheticLabeller {
     env: Box<dyn Env>,
     settings: SyntheticSettings,
@@ -30,6 +40,11 @@ pub struct SyntheticLabeller {
 }
 
 impl SyntheticLabeller {
+    /// The synthetic human of a run: its env's oracle and its `[labels]` settings.
+    pub fn for_run(config: &huge_config::RunConfig, seed: u64) -> Self {
+        Self::new(config.env.build(), SyntheticSettings::of(config), seed)
+    }
+
     /// `env` is only used for its oracle distance.
     pub fn new(env: Box<dyn Env>, settings: SyntheticSettings, seed: u64) -> Self {
         SyntheticLabeller {
@@ -49,7 +64,7 @@ impl SyntheticLabeller {
 
     /// The candidate the labeller finds closest to `goal` by a knockout: each of the
     /// `candidates.len() - 1` comparisons keeps the one it answers closer ("don't know" keeps
-    /// the one standing). Returns its index; `answered` grows by the comparisons.
+    /// the one standing). Returns its index; every comparison is an answer (`answered`).
     pub fn pick_closest(&mut self, candidates: &[Vec<f32>], goal: &[f32]) -> usize {
         let mut champion = 0;
         for (i, challenger) in candidates.iter().enumerate().skip(1) {

@@ -3,20 +3,13 @@
 //! until queries arrive and answers each at once, storing each answer in the run's label
 //! database (as the web labeller does) before it sends it.
 
-use crate::{SyntheticLabeller, SyntheticSettings};
+use crate::SyntheticLabeller;
 use anyhow::Result;
 use huge_config::RunConfig;
 use huge_ipc::{RunNode, Waiter, WakeSource};
 use huge_labels::{LabelRecord, Store};
 use huge_runtime::seeds::name_hash;
 use huge_runtime::{role_seed, ActorRuntime, LabellerStatus, RunDir, SeedRole};
-
-fn settings(config: &RunConfig) -> SyntheticSettings {
-    SyntheticSettings {
-        noise_std: config.labels.noise_std,
-        min_difference: config.labels.min_difference,
-    }
-}
 
 /// Answers queries until stopped, or until it has given `max_labels`.
 pub fn run(
@@ -26,7 +19,7 @@ pub fn run(
     max_labels: Option<u64>,
     rt: &mut ActorRuntime<LabellerStatus>,
 ) -> Result<()> {
-    let mut labeller = SyntheticLabeller::new(config.env.build(), settings(config), seed);
+    let mut labeller = SyntheticLabeller::for_run(config, seed);
     let run_id = rt.run_dir().run_id()?;
     // Stored like people's answers, before they are sent: a restarted selector trainer reads
     // them back, so it has every label it had.

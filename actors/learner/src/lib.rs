@@ -72,6 +72,29 @@ impl Learner {
         }
     }
 
+    /// BC's pretraining: the demonstrations join the replay buffer (they stay), then `updates`
+    /// GCSL updates in chunks of at most `chunk`, `after_chunk(done)` called after each (a
+    /// process beats there).
+    pub fn learn_demonstrations(
+        &mut self,
+        demos: Vec<Trajectory>,
+        updates: u64,
+        chunk: u64,
+        mut after_chunk: impl FnMut(u64) -> Result<()>,
+    ) -> Result<()> {
+        for demo in demos {
+            self.on_trajectory(demo);
+        }
+        let mut done = 0;
+        while done < updates {
+            let n = (updates - done).min(chunk.max(1));
+            self.train(n as usize);
+            done += n;
+            after_chunk(n)?;
+        }
+        Ok(())
+    }
+
     /// Runs `n` GCSL updates; returns the mean loss (`None` before there is any data).
     pub fn train(&mut self, n: usize) -> Option<f32> {
         let mut sum = 0.0;

@@ -79,18 +79,12 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<LearnerStatus>) -> Result<(
             actions.stored_dim(),
             spec.goal_dim(),
         )?;
-        for demo in demos {
-            learner.on_trajectory(demo);
-        }
-        let mut left = config.bc.updates as u64;
-        while left > 0 {
-            let chunk = left.min(config.pipeline.snapshot_every_updates.max(1));
-            learner.train(chunk as usize);
-            left -= chunk;
-            updates += chunk;
+        let chunk = config.pipeline.snapshot_every_updates;
+        learner.learn_demonstrations(demos, config.bc.updates as u64, chunk, |n| {
+            updates += n;
             rt.status.updates = updates;
-            rt.beat()?;
-        }
+            rt.beat()
+        })?;
         tracing::info!(
             demos = learner.buffer().len(),
             "trained on the demonstrations"

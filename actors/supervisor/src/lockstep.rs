@@ -17,7 +17,7 @@
 use crate::record::{Progress, Recorder};
 use anyhow::Result;
 use huge_config::{Algorithm, RunConfig, Schedule};
-use huge_labeller::{SyntheticLabeller, SyntheticSettings};
+use huge_labeller::SyntheticLabeller;
 use huge_learn::policy::ActionKind;
 use huge_learner::Learner;
 use huge_report::{MetricsRow, Summary};
@@ -66,15 +66,7 @@ pub fn run_lockstep(
         0,
     )?;
     let mut rollout = RolloutWorker::new(0, &config, role_seed(seed, SeedRole::Rollout(0), 0));
-    let label_settings = SyntheticSettings {
-        noise_std: config.labels.noise_std,
-        min_difference: config.labels.min_difference,
-    };
-    let mut labeller = SyntheticLabeller::new(
-        config.env.build(),
-        label_settings,
-        role_seed(seed, SeedRole::Labeller, 0),
-    );
+    let mut labeller = SyntheticLabeller::for_run(&config, role_seed(seed, SeedRole::Labeller, 0));
     let mut policy_snapshot = learner.snapshot();
     rollout.on_snapshot(&policy_snapshot)?;
     rollout.on_snapshot(&selector.snapshot())?;
@@ -96,10 +88,8 @@ pub fn run_lockstep(
             actions.stored_dim(),
             spec.goal_dim(),
         )?;
-        for demo in &demos {
-            learner.on_trajectory(demo.clone());
-        }
-        learner.train(config.bc.updates);
+        let updates = config.bc.updates as u64;
+        learner.learn_demonstrations(demos.clone(), updates, updates, |_| Ok(()))?;
         learner.snapshot_into(&mut policy_snapshot);
         rollout.on_snapshot(&policy_snapshot)?;
         if uses_selector && config.bc.selector_pairs > 0 {
@@ -166,9 +156,8 @@ pub fn run_lockstep(
             // labelled_goal: the round's comparisons pick the next frontier goal itself.
             let candidates = rollout.draw_candidate_states(schedule.labels_per_round + 1);
             if !candidates.is_empty() {
-                let before = labeller.answered;
                 let pick = labeller.pick_closest(&candidates, &final_goal);
-                picked_labels += labeller.answered - before;
+                picked_labels += candidates.len() as u64 - 1;
                 rollout.set_labelled_goal(&candidates[pick]);
             }
         } else if schedule.label_round_after(episode) && !frozen {

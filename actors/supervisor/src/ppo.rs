@@ -23,7 +23,7 @@ use crate::LockstepOutcome;
 use anyhow::Result;
 use huge_config::{Algorithm, DdlConfig, RunConfig, Schedule};
 use huge_envs::EnvSpec;
-use huge_labeller::{SyntheticLabeller, SyntheticSettings};
+use huge_labeller::SyntheticLabeller;
 use huge_learn::ddl::DistanceModel;
 use huge_learn::net::NetConfig;
 use huge_learn::policy::ActionKind;
@@ -234,14 +234,7 @@ impl Preferences {
             role_seed(seed, SeedRole::Selector, 0),
             0,
         )?;
-        let labeller = SyntheticLabeller::new(
-            config.env.build(),
-            SyntheticSettings {
-                noise_std: config.labels.noise_std,
-                min_difference: config.labels.min_difference,
-            },
-            role_seed(seed, SeedRole::Labeller, 0),
-        );
+        let labeller = SyntheticLabeller::for_run(config, role_seed(seed, SeedRole::Labeller, 0));
         let mut reward_model = GoalSelector::new(
             spec.obs_dim,
             spec.goal_dim(),
@@ -312,14 +305,7 @@ impl Ddl {
             d.learning_rate,
             d.max_grad_norm,
         )?;
-        let labeller = SyntheticLabeller::new(
-            config.env.build(),
-            SyntheticSettings {
-                noise_std: config.labels.noise_std,
-                min_difference: config.labels.min_difference,
-            },
-            role_seed(seed, SeedRole::Labeller, 0),
-        );
+        let labeller = SyntheticLabeller::for_run(config, role_seed(seed, SeedRole::Labeller, 0));
         Ok(Ddl {
             model,
             config: d.clone(),
@@ -370,9 +356,8 @@ impl Ddl {
             t.state(rng.gen_range(first..=t.len())).to_vec()
         };
         let candidates: Vec<Vec<f32>> = (0..=comparisons).map(|_| draw(rng)).collect();
-        let before = self.labeller.answered;
         let champion = &candidates[self.labeller.pick_closest(&candidates, &self.task_goal)];
-        self.labels += self.labeller.answered - before;
+        self.labels += comparisons as u64;
         self.commanded
             .copy_from_slice(&champion[self.goal_range.clone()]);
     }
