@@ -437,6 +437,37 @@ fn ctrl_c_stops_the_run_cleanly_with_a_summary_a_checkpoint_and_no_shared_memory
 }
 
 #[test]
+fn a_tap_on_a_live_runs_trajectories_that_stops_reading_does_not_slow_the_run() {
+    // Regression: an outside subscriber that stopped reading blocked the rollout worker until
+    // the supervisor killed it as hung, again and again, and the run aborted.
+    let (_t, dir) = tempdir();
+    let child = start_a_long_run_and_wait_for_some_episodes(&dir);
+    let node = huge_ipc::RunNode::join(&run_id(&dir), "tap").unwrap();
+    let tap = node.trajectory_tap().unwrap();
+    wait_until(Duration::from_secs(30), "a trajectory on the tap", || {
+        tap.receive().unwrap().is_some()
+    });
+    // The tap stops reading; its queue holds 16.
+    let from = counter(&dir, "rollout-0", "episodes");
+    wait_until(Duration::from_secs(90), "60 more episodes", || {
+        counter(&dir, "rollout-0", "episodes") >= from + 60
+    });
+    assert!(counter(&dir, "rollout-0", "dropped_for_outside_readers") > 0);
+    assert_eq!(counter(&dir, "rollout-0", "dropped_trajectories"), 0);
+    let restarts: u32 = SupervisorStatus::read(&RunDir::at(&dir))
+        .unwrap()
+        .actors
+        .iter()
+        .map(|a| a.restarts)
+        .sum();
+    assert_eq!(restarts, 0, "{}", run_diagnostics(&dir));
+    interrupt(child.id());
+    let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
+    assert!(ok, "{out}");
+    assert!(dir.join("summary.json").is_file(), "{out}");
+}
+
+#[test]
 fn an_actor_that_stops_sending_heartbeats_is_restarted_as_hung() {
     let (_t, dir) = tempdir();
     let child = start_run(

@@ -209,6 +209,7 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         rt.status.sent_trajectories = stats.sent;
         rt.status.waited_sends = stats.waited;
         rt.status.dropped_trajectories = stats.undelivered;
+        rt.status.dropped_for_outside_readers = stats.outside_dropped;
         rt.status.refused_messages = policy.stats().refused + selector.stats().refused;
         rt.beat()?;
     }

@@ -29,6 +29,12 @@
 //! | labels | 256 | the publisher waits, as for trajectories |
 //! | evals | 64 | the publisher waits, as for trajectories |
 //!
+//! Publishers wait only for the run's own consumers (the subscribers this crate makes, named
+//! `huge-member`). Any other subscriber is an outside reader (a tap made with
+//! [`RunNode::trajectory_tap`], a client of iceoryx2's own bindings): what does not fit in its
+//! queue is dropped for it and counted ([`SendStats::outside_dropped`]), so a monitor that
+//! stops reading cannot hold up a run, and it does not count among [`TrajectoryPublisher::consumers`].
+//!
 //! Nothing is dropped silently: waits and failed deliveries are counted per publisher
 //! ([`SendStats`]). iceoryx2's own default (safe overflow) would drop the oldest unread sample
 //! without a word; only weights use it, on purpose. While blocked, iceoryx2 first yields the CPU

@@ -4,7 +4,7 @@
 use std::cell::{Cell, RefCell};
 use std::fmt::Debug;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use iceoryx2::identifiers::UniquePublisherId;
@@ -32,6 +32,17 @@ const PROTOCOL_ATTRIBUTE: &str = "huge.protocol_version";
 
 /// Enough for the most ports of any topic (16 trajectory publishers, 16 weight subscribers).
 const MAX_EVENT_PORTS: usize = 16;
+
+/// The port name of a run's own consumers (the subscribers this crate makes). A blocking send
+/// waits for these only; any other subscriber of a topic (a monitoring tap, a client of
+/// iceoryx2's own bindings) is an *outside reader*: it gets what fits in its queue, the rest is
+/// dropped for it and counted ([`SendStats::outside_dropped`]), so it can never hold up a run.
+pub(crate) const MEMBER_PORT: &str = "huge-member";
+
+/// The name a member subscriber is created with.
+pub(crate) fn member_port_name() -> PortName {
+    PortName::new(MEMBER_PORT).expect("MEMBER_PORT is a valid port name")
+}
 
 /// A topic as one process sees it: its full name (for errors) and its iceoryx2 service name.
 pub(crate) struct TopicName {
@@ -155,6 +166,10 @@ pub(crate) struct SendCounters {
     block_budget_ns: AtomicU64,
     waited: AtomicU64,
     undelivered: AtomicU64,
+    outside_dropped: AtomicU64,
+    /// The ids of the topic's member subscribers, refreshed before each send, so that the
+    /// handler can tell a member's full queue (wait) from an outside reader's (drop).
+    members: Mutex<Vec<u128>>,
 }
 
 impl SendCounters {
@@ -163,6 +178,7 @@ impl SendCounters {
             sent: self.sent.load(Ordering::Relaxed),
             waited: self.waited.load(Ordering::Relaxed),
             undelivered: self.undelivered.load(Ordering::Relaxed),
+            outside_dropped: self.outside_dropped.load(Ordering::Relaxed),
         }
     }
 }
@@ -220,6 +236,14 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
         let max_block = node.max_block();
         let shared = Arc::clone(&counters);
         let handler = move |info: &BackpressureInfo| {
+            let member = shared
+                .members
+                .lock()
+                .map_or(true, |m| m.contains(&info.receiver_port_id));
+            if !member {
+                shared.outside_dropped.fetch_add(1, Ordering::Relaxed);
+                return BackpressureAction::DiscardData;
+            }
             if info.retries == 0 {
                 shared.full_queue_encounters.fetch_add(1, Ordering::Relaxed);
             }
@@ -286,7 +310,7 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
             self.counters
                 .block_budget_ns
                 .store(budget_ns, Ordering::Relaxed);
-            let registered = self.consumers();
+            let registered = self.refresh_members();
             let sample = write(sequence)?;
             let encounters_before = self.counters.full_queue_encounters.load(Ordering::Relaxed);
             let result = sample.send();
@@ -343,9 +367,30 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
         &self.service
     }
 
-    /// Consumers (subscribers) connected to the topic right now, in any process.
+    /// The run's consumers (member subscribers) connected to the topic right now, in any
+    /// process; outside readers do not count.
     pub fn consumers(&self) -> usize {
-        self.service.dynamic_config().number_of_subscribers()
+        let mut members = 0;
+        self.service.dynamic_config().list_subscribers(|s| {
+            members += usize::from(s.subscriber_name.as_str() == MEMBER_PORT);
+            CallbackProgression::Continue
+        });
+        members
+    }
+
+    /// Records which subscribers are members for the back-pressure handler; returns how many.
+    fn refresh_members(&self) -> usize {
+        let Ok(mut members) = self.counters.members.lock() else {
+            return self.consumers();
+        };
+        members.clear();
+        self.service.dynamic_config().list_subscribers(|s| {
+            if s.subscriber_name.as_str() == MEMBER_PORT {
+                members.push(s.subscriber_id.value());
+            }
+            CallbackProgression::Continue
+        });
+        members.len()
     }
 }
 

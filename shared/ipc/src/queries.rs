@@ -20,7 +20,8 @@ use iceoryx2::prelude::*;
 
 use crate::error::IpcError;
 use crate::port::{
-    configure, no_heartbeat, open_error, protocol_attribute, Heartbeat, Inbox, Outbox, TopicName,
+    configure, member_port_name, no_heartbeat, open_error, protocol_attribute, Heartbeat, Inbox,
+    Outbox, TopicName,
 };
 use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
 use crate::waiter::{sealed, WakeSource};
@@ -73,7 +74,10 @@ fn inbox<M: std::fmt::Debug + ZeroCopySend>(
 ) -> Result<Inbox<M, ()>, IpcError> {
     let (topic, service) = open_service::<M>(node, topic_kind)?;
     Inbox::new(node, topic, service, |service| {
-        service.subscriber_builder().create()
+        service
+            .subscriber_builder()
+            .name(&member_port_name())
+            .create()
     })
 }
 

@@ -211,6 +211,17 @@ pub struct SendStats {
     pub waited: u64,
     /// Sends that did not reach some consumer: timed out while blocking, or refused when full.
     pub undelivered: u64,
+    /// Messages dropped for an outside reader (a subscriber that is not one of the run's own,
+    /// see [`RunNode::trajectory_tap`]) because its queue was full.
+    pub outside_dropped: u64,
+}
+
+/// Whether a subscriber is one of the run's consumers, which producers wait for, or an outside
+/// reader, which they never wait for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Reader {
+    Member,
+    Outside,
 }
 
 /// What a subscriber has done so far.
@@ -314,8 +325,17 @@ impl RunNode {
         TrajectoryPublisher::create(self, floats_hint)
     }
 
+    /// A consumer of trajectories: producers wait for it when its queue is full.
     pub fn trajectory_subscriber(&self) -> Result<TrajectorySubscriber, IpcError> {
-        TrajectorySubscriber::create(self)
+        TrajectorySubscriber::create(self, Reader::Member)
+    }
+
+    /// A reader from outside the run (a monitor, a recorder): it sees the trajectories that fit
+    /// in its queue, and the ones that arrive while it is full are dropped for it, so a tap
+    /// that stops reading never holds up the run. Any subscriber not made by this crate, such
+    /// as a client of iceoryx2's own bindings, is treated the same way.
+    pub fn trajectory_tap(&self) -> Result<TrajectorySubscriber, IpcError> {
+        TrajectorySubscriber::create(self, Reader::Outside)
     }
 
     /// A publisher of `model`'s weights, reserving `floats_hint` parameters at first.

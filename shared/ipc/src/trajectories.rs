@@ -15,9 +15,10 @@ use iceoryx2::sample::Sample;
 
 use crate::error::IpcError;
 use crate::port::{
-    configure, no_heartbeat, open_error, protocol_attribute, Heartbeat, Inbox, Outbox, TopicName,
+    configure, member_port_name, no_heartbeat, open_error, protocol_attribute, Heartbeat, Inbox,
+    Outbox, TopicName,
 };
-use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
+use crate::run::{Reader, ReceiveStats, RunNode, SendStats, Topic};
 use crate::waiter::{sealed, WakeSource};
 use crate::wire::{TrajectoryHeader, TrajectoryLayout};
 
@@ -166,11 +167,15 @@ pub struct TrajectorySubscriber {
 }
 
 impl TrajectorySubscriber {
-    pub(crate) fn create(node: &RunNode) -> Result<Self, IpcError> {
+    pub(crate) fn create(node: &RunNode, reader: Reader) -> Result<Self, IpcError> {
         let topic = TopicName::of(node, Topic::Trajectories)?;
         let service = open_service(node, &topic)?;
-        let inbox = Inbox::new(node, topic, service, |service| {
-            service.subscriber_builder().create()
+        let inbox = Inbox::new(node, topic, service, |service| match reader {
+            Reader::Member => service
+                .subscriber_builder()
+                .name(&member_port_name())
+                .create(),
+            Reader::Outside => service.subscriber_builder().create(),
         })?;
         Ok(TrajectorySubscriber { inbox })
     }

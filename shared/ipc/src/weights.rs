@@ -22,7 +22,8 @@ use iceoryx2::sample::Sample;
 
 use crate::error::IpcError;
 use crate::port::{
-    configure, no_heartbeat, open_error, protocol_attribute, Inbox, Outbox, TopicName,
+    configure, member_port_name, no_heartbeat, open_error, protocol_attribute, Inbox, Outbox,
+    TopicName,
 };
 use crate::run::{ReceiveStats, RunNode, SendStats, Topic};
 use crate::waiter::{sealed, WakeSource};
@@ -192,7 +193,11 @@ impl WeightSubscriber {
         let topic = TopicName::of(node, Topic::Weights(model))?;
         let service = open_service(node, &topic, model)?;
         let inbox = Inbox::new(node, topic, service, |service| {
-            service.subscriber_builder().buffer_size(1).create()
+            service
+                .subscriber_builder()
+                .name(&member_port_name())
+                .buffer_size(1)
+                .create()
         })?;
         Ok(WeightSubscriber { inbox, model })
     }

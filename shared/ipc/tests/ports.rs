@@ -124,6 +124,49 @@ fn a_blocked_publisher_gives_up_after_max_block_and_counts_it() {
 }
 
 #[test]
+fn an_outside_reader_that_stops_reading_never_holds_up_a_producer() {
+    // Regression: a monitoring client subscribed to a live run's trajectories and stopped
+    // reading; the rollout worker blocked on its full queue and the run aborted.
+    let run = run_for("tap");
+    let _guard = RunGuard(run.clone());
+    let node = RunNode::join(&run, "rollout-0")
+        .unwrap()
+        .with_max_block(Duration::from_secs(5));
+    let learner = node.trajectory_subscriber().unwrap();
+    let publisher = node.trajectory_publisher(64).unwrap();
+    // One tap reads once and stops; the other never reads at all.
+    let stalled_tap = node.trajectory_tap().unwrap();
+    let silent_tap = node.trajectory_tap().unwrap();
+    assert_eq!(publisher.consumers(), 1, "taps are not the run's consumers");
+
+    publisher.publish(&small_trajectory(0)).unwrap();
+    assert_eq!(stalled_tap.receive().unwrap().unwrap().episode(), 0);
+    let started = Instant::now();
+    let mut learned = vec![learner.receive().unwrap().unwrap().episode()];
+    for episode in 1..100 {
+        publisher.publish(&small_trajectory(episode)).unwrap();
+        learned.push(learner.receive().unwrap().unwrap().episode());
+    }
+    let took = started.elapsed();
+
+    assert!(
+        took < Duration::from_secs(5),
+        "the producer waited: {took:?}"
+    );
+    assert_eq!(
+        learned,
+        (0..100).collect::<Vec<_>>(),
+        "the member got every one"
+    );
+    let stats = publisher.stats();
+    assert_eq!((stats.sent, stats.undelivered), (100, 0), "{stats:?}");
+    assert!(stats.outside_dropped > 0, "{stats:?}");
+    // The taps still hold the oldest ones that fit, in order.
+    assert_eq!(stalled_tap.receive().unwrap().unwrap().episode(), 1);
+    assert_eq!(silent_tap.receive().unwrap().unwrap().episode(), 0);
+}
+
+#[test]
 fn a_producer_waiting_on_a_full_queue_keeps_its_heartbeat() {
     // Regression: a producer blocked on a full queue sent no heartbeat for up to `max_block`
     // (30 s) and the supervisor killed it as hung at 10 s.

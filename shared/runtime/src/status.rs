@@ -96,6 +96,10 @@ pub struct RolloutStatus {
     pub sent_trajectories: u64,
     pub waited_sends: u64,
     pub dropped_trajectories: u64,
+    /// Trajectories an outside reader (a tap, not the run's learner or selector) missed
+    /// because it did not keep up; the run never waits for one.
+    #[serde(default)]
+    pub dropped_for_outside_readers: u64,
     /// Times it forgave a learner that stopped moving (a restarted learner).
     pub learner_resyncs: u64,
     /// Updates it waits for before its next episode (0 when not waiting).
