@@ -352,3 +352,133 @@ fn a_restarted_selector_trainer_has_every_synthetic_label_it_had() {
     let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
     assert!(ok, "{out}");
 }
+
+/// Restart policies loose enough for a storm: 20 faults in 15 s must not fail the run.
+const STORM_POLICIES: &[&str] = &[
+    "pipeline.rollout_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
+    "pipeline.learner_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
+    "pipeline.selector_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
+    "pipeline.labeller_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
+    "pipeline.hung_after_s=2",
+];
+
+/// The actors a storm picks from, in an order that visits each often (a fixed pseudo-random
+/// walk, so that a failure can be replayed).
+const VICTIMS: [&str; 4] = ["rollout-0", "learner", "selector", "labeller"];
+
+fn summary_u64(dir: &Path, key: &str) -> u64 {
+    summary(dir)[key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("summary.json has no {key}"))
+}
+
+#[test]
+fn a_storm_of_twenty_kills_and_stops_costs_a_run_its_downtime_and_nothing_else() {
+    // The same seed and budget undisturbed, then under 16 kill -9 and 4 SIGSTOP, one every
+    // 0.75 s. Regressions: after such a storm the rollout worker ran ahead of the learner
+    // (36,245 updates still owed at the end), and labels stalled while the selector trainer
+    // came back without its comparisons.
+    let budget = ["run.timesteps=20000", "run.stop_on_success=false"];
+    let overrides: Vec<&str> = budget.iter().chain(STORM_POLICIES).copied().collect();
+    let (_quiet_t, quiet) = tempdir();
+    let (ok, out) = wait_with_timeout(start_run(&quiet, &overrides), Duration::from_secs(300));
+    assert!(ok, "{out}");
+
+    let (_t, dir) = tempdir();
+    let mut run = start_run(&dir, &overrides);
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "every actor's status",
+        || {
+            VICTIMS
+                .iter()
+                .all(|v| dir.join(format!("status/{v}.json")).exists())
+                && counter(&dir, "rollout-0", "episodes") >= 20
+        },
+    );
+    let mut state: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut faults: Vec<(String, u32)> = Vec::new();
+    while faults.len() < 20 {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        let victim = VICTIMS[(state % 4) as usize];
+        let pid = status(&dir, victim).header.pid;
+        if faults.iter().any(|(_, p)| *p == pid) || !alive(pid) {
+            // Not restarted yet: its predecessor already took a fault.
+            std::thread::sleep(Duration::from_millis(50));
+            continue;
+        }
+        let signal = if faults.len() % 5 == 4 {
+            libc::SIGSTOP
+        } else {
+            libc::SIGKILL
+        };
+        // SAFETY: kill(2) on an actor of the run this test started.
+        unsafe {
+            libc::kill(pid as i32, signal);
+        }
+        faults.push((victim.to_string(), pid));
+        std::thread::sleep(Duration::from_millis(750));
+        assert!(
+            run.try_wait().unwrap().is_none(),
+            "the run ended in the storm\n{}",
+            run_diagnostics(&dir)
+        );
+    }
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(300));
+    assert!(ok, "{out}");
+    assert!(summary(&dir).get("failure").is_none(), "{}", summary(&dir));
+
+    let restarts: u32 = VICTIMS.iter().map(|v| restarts_of(&dir, v)).sum();
+    assert!(
+        restarts as usize >= faults.len(),
+        "{restarts} restarts for {faults:?}"
+    );
+    for (victim, pid) in &faults {
+        assert!(!alive(*pid), "{victim} {pid} outlived its fault");
+    }
+    let (steps, quiet_steps) = (
+        summary_u64(&dir, "timesteps"),
+        summary_u64(&quiet, "timesteps"),
+    );
+    let (episodes, quiet_episodes) = (
+        summary_u64(&dir, "episodes"),
+        summary_u64(&quiet, "episodes"),
+    );
+    let (labels, quiet_labels) = (summary_u64(&dir, "labels"), summary_u64(&quiet, "labels"));
+    let updates = counter(&dir, "learner", "updates");
+    let due = counter(&dir, "learner", "updates_due");
+    eprintln!(
+        "storm: {steps} steps, {episodes} episodes, {labels} labels, {updates} updates ({due} due); \
+         quiet: {quiet_steps} steps, {quiet_episodes} episodes, {quiet_labels} labels"
+    );
+    // The budget is spent, not overspent (one episode per worker may finish past it).
+    assert!(steps >= 20_000 && steps <= 20_000 + 2 * 70, "{steps} steps");
+    // Paced: the learner owes no more at the end than an undisturbed learner keeps queued.
+    assert!(
+        due <= 1_000,
+        "the learner still owed {due} updates at the end"
+    );
+    let per_episode = 50;
+    let owed = (episodes.saturating_sub(10)) * per_episode;
+    assert!(
+        updates * 10 >= owed * 9,
+        "{updates} updates for {episodes} episodes ({owed} owed by the schedule)"
+    );
+    // Labels keep coming: the storm costs its downtime, not a stall.
+    assert!(
+        labels * 10 >= quiet_labels * 6,
+        "{labels} labels under the storm, {quiet_labels} without it"
+    );
+    // Every evaluation point at most once, in order.
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let points: Vec<u64> = metrics
+        .lines()
+        .skip(1)
+        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(points.windows(2).all(|w| w[0] < w[1]), "{metrics}");
+}
