@@ -575,3 +575,128 @@ fn bc_plus_huge_in_the_pipeline_evaluates_the_pretrained_policy_before_any_episo
         "the warm start trains a round"
     );
 }
+
+fn resume(dir: &std::path::Path, extra: &[&str]) -> KillOnDrop {
+    let mut args = vec!["resume".to_string(), dir.to_string_lossy().into()];
+    for o in extra {
+        args.push("--set".into());
+        args.push(o.to_string());
+    }
+    KillOnDrop::new(
+        Command::new(env!("CARGO_BIN_EXE_huge"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+fn metrics_rows(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn an_interrupted_run_resumed_goes_on_from_where_it_was_to_its_budget() {
+    let (_t, dir) = tempdir();
+    let child = start_run(&dir, &["run.timesteps=8000", "run.stop_on_success=false"]);
+    wait_until(Duration::from_secs(60), "some evaluations", || {
+        dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "evals") >= 3
+    });
+    interrupt(child.id());
+    let (ok, out) = wait_with_timeout(child, Duration::from_secs(60));
+    assert!(ok, "{out}");
+    let rows_before = metrics_rows(&dir);
+    let (episodes, updates, labels) = (
+        counter(&dir, "rollout-0", "episodes"),
+        counter(&dir, "learner", "updates"),
+        counter(&dir, "selector", "labels"),
+    );
+    assert!(summary(&dir)["timesteps"].as_u64().unwrap() < 8000);
+
+    let (ok, out) = wait_with_timeout(resume(&dir, &[]), Duration::from_secs(180));
+    assert!(ok, "{out}");
+    assert!(
+        summary(&dir)["timesteps"].as_u64().unwrap() >= 8000,
+        "{out}"
+    );
+    let rows = metrics_rows(&dir);
+    assert!(rows.len() > rows_before.len(), "{rows:?}");
+    assert_eq!(
+        rows[..rows_before.len()],
+        rows_before[..],
+        "the earlier rows were kept"
+    );
+    let points = assert_each_evaluation_point_once(&dir);
+    assert!(points.len() == rows.len());
+    let wall: Vec<f64> = rows
+        .iter()
+        .map(|r| r.rsplit(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        wall.windows(2).all(|w| w[0] <= w[1]),
+        "wall time went back: {wall:?}"
+    );
+    // Every actor went on from its counters and checkpoints, as after a restart.
+    assert!(counter(&dir, "rollout-0", "episodes") > episodes);
+    assert!(counter(&dir, "learner", "updates") > updates);
+    assert!(counter(&dir, "selector", "labels") >= labels);
+    assert!(status(&dir, "learner").header.incarnation >= 1);
+
+    // Nothing is left to do: refused, naming why and what to change.
+    let (ok, out) = wait_with_timeout(resume(&dir, &[]), Duration::from_secs(30));
+    assert!(
+        !ok && out.contains("spent its budget") && out.contains("run.timesteps"),
+        "{out}"
+    );
+    let (ok, out) = wait_with_timeout(
+        resume(&dir, &["learner.hidden=[8]"]),
+        Duration::from_secs(30),
+    );
+    assert!(!ok && out.contains("learner.hidden"), "{out}");
+}
+
+#[test]
+fn resume_refuses_a_directory_that_is_not_a_multi_process_run() {
+    let (_t, dir) = tempdir();
+    let (ok, out) = wait_with_timeout(resume(&dir, &[]), Duration::from_secs(30));
+    assert!(!ok && out.contains("no config.toml"), "{out}");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(CONFIG, dir.join("config.toml")).unwrap();
+    let (ok, out) = wait_with_timeout(resume(&dir, &[]), Duration::from_secs(30));
+    assert!(!ok && out.contains("--lockstep"), "{out}");
+}
+
+#[test]
+fn a_run_whose_supervisor_was_killed_resumes_to_its_budget_with_a_summary() {
+    let (_t, dir) = tempdir();
+    let mut child = start_run(&dir, &["run.timesteps=6000", "run.stop_on_success=false"]);
+    wait_until(Duration::from_secs(60), "some evaluations", || {
+        dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "evals") >= 2
+    });
+    let actors: Vec<u32> = SupervisorStatus::read(&RunDir::at(&dir))
+        .unwrap()
+        .actors
+        .iter()
+        .map(|a| a.pid)
+        .collect();
+    kill9(child.id());
+    let _ = child.wait();
+    wait_until(Duration::from_secs(10), "the orphaned actors' exit", || {
+        actors.iter().all(|&pid| !alive(pid))
+    });
+    assert!(!dir.join("summary.json").exists());
+
+    let (ok, out) = wait_with_timeout(resume(&dir, &[]), Duration::from_secs(180));
+    assert!(ok, "{out}");
+    assert!(
+        summary(&dir)["timesteps"].as_u64().unwrap() >= 6000,
+        "{out}"
+    );
+    assert_each_evaluation_point_once(&dir);
+}

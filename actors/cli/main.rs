@@ -47,6 +47,14 @@ enum Command {
         #[arg(long)]
         run_dir: Option<PathBuf>,
     },
+    /// Go on with a multi-process run that was stopped (Ctrl-C) or crashed, from where it was:
+    /// its actors resume from their status files and checkpoints, metrics.csv is appended to.
+    Resume {
+        run_dir: PathBuf,
+        /// Only `run.timesteps` (a larger budget) and `run.stop_on_success` may change.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
     /// Run a grid of runs (benchmarks x methods x seeds) from an experiment file, resumably.
     Experiment {
         /// An experiment file, e.g. configs/experiments/d10.toml.
@@ -434,6 +442,34 @@ fn real_main() -> Result<()> {
             );
             Ok(())
         }
+        Command::Resume { run_dir, overrides } => {
+            const MAY_CHANGE: [&str; 2] = ["run.timesteps", "run.stop_on_success"];
+            for o in &overrides {
+                let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k.trim());
+                if !MAY_CHANGE.contains(&key) {
+                    bail!(
+                        "--set {o}: a resumed run keeps its config; only {} may change",
+                        MAY_CHANGE.join(" and ")
+                    );
+                }
+            }
+            let dir = RunDir::at(&run_dir);
+            if !dir.config_path().is_file() {
+                bail!(
+                    "{} has no config.toml: is it a run directory?",
+                    run_dir.display()
+                );
+            }
+            let config = dir.read_config(&overrides)?;
+            huge_supervisor::pipeline::check_resumable(&config, &dir)?;
+            init_logging(&dir, "supervisor")?;
+            let stop = interrupt_flag()?;
+            eprintln!("resuming {}", dir.path.display());
+            report_pipeline(huge_supervisor::pipeline::run_pipeline(
+                &config, &dir, &stop,
+            )?);
+            Ok(())
+        }
         Command::Run {
             config,
             lockstep,
@@ -481,32 +517,14 @@ fn real_main() -> Result<()> {
             });
             let run_dir = RunDir::create(&path)?;
             init_logging(&run_dir, if lockstep { "lockstep" } else { "supervisor" })?;
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = stop.clone();
-            let mut first_interrupt: Option<std::time::Instant> = None;
-            ctrlc::set_handler(move || match first_interrupt {
-                // timeout(1) signals its command and then the command's process group: one
-                // interrupt can arrive twice within microseconds. Only a second one a moment
-                // later is a person asking to abort.
-                Some(at) if at.elapsed() < SAME_INTERRUPT => {}
-                Some(_) => std::process::exit(130), // a second Ctrl-C: stop now
-                None => {
-                    first_interrupt = Some(std::time::Instant::now());
-                    flag.store(true, Ordering::Relaxed);
-                    eprintln!("\nstopping: finishing the episode, writing checkpoints and the summary (Ctrl-C again to abort)");
-                }
-            })
-            .context("installing the Ctrl-C handler")?;
+            let stop = interrupt_flag()?;
             eprintln!("run directory: {}", run_dir.path.display());
             if !lockstep {
                 let mut config = config;
                 config.seed = seed;
-                let outcome = huge_supervisor::pipeline::run_pipeline(&config, &run_dir, &stop)?;
-                println!("{}", outcome.summary.render_text());
-                println!("restarts: {:?}", outcome.restarts);
-                if outcome.interrupted {
-                    println!("(interrupted before the budget; everything up to now is saved)");
-                }
+                report_pipeline(huge_supervisor::pipeline::run_pipeline(
+                    &config, &run_dir, &stop,
+                )?);
                 return Ok(());
             }
             let mut progress = Bar::new(config.run.timesteps);
@@ -529,8 +547,45 @@ fn real_main() -> Result<()> {
 }
 
 /// Logs go to the run directory; the terminal gets the progress bar.
+/// The flag Ctrl-C sets: the run finishes its episode, writes checkpoints and the summary. A
+/// second Ctrl-C a moment later aborts.
+fn interrupt_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let mut first_interrupt: Option<std::time::Instant> = None;
+    ctrlc::set_handler(move || match first_interrupt {
+        // timeout(1) signals its command and then the command's process group: one
+        // interrupt can arrive twice within microseconds. Only a second one a moment
+        // later is a person asking to abort.
+        Some(at) if at.elapsed() < SAME_INTERRUPT => {}
+        Some(_) => std::process::exit(130), // a second Ctrl-C: stop now
+        None => {
+            first_interrupt = Some(std::time::Instant::now());
+            flag.store(true, Ordering::Relaxed);
+            eprintln!("\nstopping: finishing the episode, writing checkpoints and the summary (Ctrl-C again to abort)");
+        }
+    })
+    .context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+fn report_pipeline(outcome: huge_supervisor::pipeline::PipelineOutcome) {
+    println!("{}", outcome.summary.render_text());
+    println!("restarts: {:?}", outcome.restarts);
+    if outcome.interrupted {
+        println!(
+            "(interrupted before the budget; everything up to now is saved: `huge resume` goes on)"
+        );
+    }
+}
+
 fn init_logging(run_dir: &RunDir, process: &str) -> Result<()> {
-    let file = std::fs::File::create(run_dir.log_path(process)).context("creating the log file")?;
+    // Appended: a resumed run keeps the log of its earlier part.
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(run_dir.log_path(process))
+        .context("opening the log file")?;
     let filter =
         tracing_subscriber::EnvFilter::try_from_env("HUGE_LOG").unwrap_or_else(|_| "info".into());
     tracing_subscriber::fmt()

@@ -3,13 +3,16 @@
 //! It starts one process per actor, watches them (exit, heartbeat), restarts them by their
 //! policy, turns each evaluation record of rollout worker 0 into a metrics row, and ends the
 //! run when the budget is spent, the task is solved (`run.stop_on_success`) or the user
-//! presses Ctrl-C.
+//! presses Ctrl-C. A stopped or crashed run goes on from where it was (`huge resume`): its
+//! actors resume from their status files and checkpoints, its metrics from `metrics.csv`.
 
 use crate::processes::{ActorProgram, ActorSpec, ActorState, SupervisedChild};
 use anyhow::{bail, Context, Result};
 use huge_config::{LabelSource, RunConfig};
 use huge_ipc::{RunNode, Waiter, WakeSource};
-use huge_report::{plot_learning_curve, solved_now, MetricsRow, MetricsWriter, Summary};
+use huge_report::{
+    plot_learning_curve, read_metrics, solved_now, MetricsRow, MetricsWriter, Summary, METRICS_FILE,
+};
 use huge_runtime::status::{now_unix, read_actor_statuses};
 use huge_runtime::{ActorStatus, RunDir, SupervisedActor, SupervisorStatus};
 use std::collections::BTreeMap;
@@ -93,8 +96,10 @@ pub fn run_pipeline(
         children
             .push(SupervisedChild::start(spec).with_context(|| format!("starting actor {name}"))?);
     }
+    // A resumed run goes on with the rows and the wall time it had.
+    let mut rows = earlier_rows(run_dir)?;
+    let wall_before = rows.last().map_or(0.0, |r| r.wall_s);
     let mut metrics = MetricsWriter::create(&run_dir.path)?;
-    let mut rows = Vec::new();
     // The run's totals at the latest tick: what the summary reports, also past the last
     // evaluation (a budget spent, a failure, Ctrl-C).
     let mut last_totals = Totals::default();
@@ -153,7 +158,7 @@ pub fn run_pipeline(
                 eval_distance: e.distance as f32,
                 robust_success: e.robust_success as f32,
                 robust_distance: e.robust_distance as f32,
-                wall_s: started.elapsed().as_secs_f64(),
+                wall_s: wall_before + started.elapsed().as_secs_f64(),
             };
             metrics.append(&row)?;
             rows.push(row);
@@ -190,7 +195,7 @@ pub fn run_pipeline(
     summary.episodes = summary.episodes.max(last_totals.episodes);
     summary.labels = summary.labels.max(last_totals.labels);
     summary.visited_cells = Some(last_totals.visited_cells);
-    summary.wall_s = started.elapsed().as_secs_f64();
+    summary.wall_s = wall_before + started.elapsed().as_secs_f64();
     // A failed run is summed up too: what it had reached, and why it ended.
     summary.failure = failure;
     summary.write(&run_dir.path)?;
@@ -216,6 +221,50 @@ pub fn run_pipeline(
         interrupted,
         restarts,
     })
+}
+
+/// The metrics rows a run directory already has: none for a new run.
+fn earlier_rows(run_dir: &RunDir) -> Result<Vec<MetricsRow>> {
+    let path = run_dir.path.join(METRICS_FILE);
+    if path.exists() {
+        read_metrics(&path)
+    } else {
+        Ok(Vec::new())
+    }
+}
+
+/// Why a multi-process run directory cannot go on, if it cannot: it is not one, it still
+/// runs, it is solved (and stops on success) or its budget is spent.
+pub fn check_resumable(config: &RunConfig, run_dir: &RunDir) -> Result<()> {
+    let dir = run_dir.path.display();
+    let Ok(supervisor) = SupervisorStatus::read(run_dir) else {
+        bail!(
+            "{dir} has no supervisor status: it ran in one process (--lockstep), whose loop \
+             cannot be resumed, or it never started; start a new run"
+        );
+    };
+    let beating = now_unix() - supervisor.heartbeat_unix < 30.0;
+    if beating && huge_ipc::process_alive(supervisor.pid) {
+        bail!("{dir} is still running (supervisor pid {})", supervisor.pid);
+    }
+    let rows = earlier_rows(run_dir)?;
+    if config.run.stop_on_success && solved_now(&rows, config.run.success_threshold) {
+        bail!(
+            "{dir} is solved already (robust success >= {} at its last two evaluations); \
+             add --set run.stop_on_success=false to go on training",
+            config.run.success_threshold
+        );
+    }
+    let totals = Totals::of(&read_actor_statuses(run_dir), config);
+    if totals.charged >= config.run.timesteps {
+        bail!(
+            "{dir} has spent its budget ({} of run.timesteps = {}); raise it with --set \
+             run.timesteps=N",
+            totals.charged,
+            config.run.timesteps
+        );
+    }
+    Ok(())
 }
 
 /// The run's totals, summed over the actors' latest status files.
