@@ -254,3 +254,56 @@ fn the_smoke_experiment_runs_its_grid_once_and_writes_its_tables() {
         table
     );
 }
+
+#[test]
+fn the_selectors_accuracy_grows_with_the_comparisons_it_learnt_from() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = paper_config();
+    let (code, stdout, stderr) = huge_with_stdout(
+        &[
+            "selector-accuracy",
+            config.to_str().unwrap(),
+            "--set",
+            "selector.hidden=[64, 64]",
+            "--queries",
+            "3,300",
+            "--seeds",
+            "0",
+            "--steps",
+            "300",
+            "--distances",
+            "0.25,4",
+            "--test-pairs",
+            "500",
+            "--out",
+            "e19",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("| 300 |"), "{stdout}");
+    let csv = std::fs::read_to_string(dir.path().join("e19/selector-accuracy.csv")).unwrap();
+    let accuracy = |queries: &str, d: &str| -> f64 {
+        csv.lines()
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .find(|f| f[1] == queries && f[2] == d)
+            .unwrap_or_else(|| panic!("no row {queries},{d} in\n{csv}"))[3]
+            .parse()
+            .unwrap()
+    };
+    // Three comparisons barely inform; three hundred order most pairs of the arena.
+    assert!(accuracy("300", "4") > 0.85, "{csv}");
+    assert!(accuracy("300", "4") > accuracy("3", "4") + 0.1, "{csv}");
+    assert!(accuracy("300", "0.25") > 0.7, "{csv}");
+    assert!(dir.path().join("e19/selector-accuracy.png").is_file());
+}
+
+#[test]
+fn selector_accuracy_on_another_benchmark_is_refused_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let maze = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maze.toml");
+    let (code, stderr) = huge(&["selector-accuracy", maze.to_str().unwrap()], dir.path());
+    assert_ne!(code, 0);
+    assert!(stderr.contains("four_rooms") && stderr.contains("maze"), "{stderr}");
+    assert!(!dir.path().join("selector-accuracy").exists());
+}

@@ -7,10 +7,13 @@
 //! - [`actor`]: `huge actor ROLE`, what the supervisor starts.
 //! - [`demos`]: `huge demos`, demonstrations for the BC baselines.
 //! - [`heatmap`]: `huge heatmap`, the goal selector's scores over Four Rooms beside the oracle's.
+//! - [`selector_accuracy`]: `huge selector-accuracy`, how well the selector orders close states
+//!   against how many comparisons it learnt from (Appendix E.19).
 
 pub mod actor;
 pub mod demos;
 pub mod evaluate;
 pub mod heatmap;
 pub mod inspect;
+pub mod selector_accuracy;
 pub mod status_view;

@@ -227,6 +227,28 @@ enum Command {
         #[arg(long, default_value_t = 4)]
         scale: u32,
     },
+    /// Appendix E.19: the goal selector's accuracy at ordering two states less than d apart,
+    /// against how many comparisons (uniform Four Rooms states, oracle answers) it learnt from.
+    SelectorAccuracy {
+        /// A Four Rooms config (its selector network and optimiser are used).
+        config: PathBuf,
+        #[arg(long, value_delimiter = ',', default_value = "10,30,100,300,1000")]
+        queries: Vec<usize>,
+        #[arg(long, value_delimiter = ',', default_value = "100,101,102,103")]
+        seeds: Vec<u64>,
+        /// Adam steps of training, whatever the number of comparisons.
+        #[arg(long, default_value_t = 2000)]
+        steps: usize,
+        #[arg(long, value_delimiter = ',', default_value = "0.05,0.1,0.25,0.5,1,4")]
+        distances: Vec<f32>,
+        /// Test pairs per distance.
+        #[arg(long, default_value_t = 2000)]
+        test_pairs: usize,
+        #[arg(long, default_value = "selector-accuracy")]
+        out: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+    },
     /// Check a config without running anything.
     Check {
         config: PathBuf,
@@ -411,6 +433,31 @@ fn real_main() -> Result<()> {
                 r.steps,
                 r.successes
             );
+            Ok(())
+        }
+        Command::SelectorAccuracy {
+            config,
+            queries,
+            seeds,
+            steps,
+            distances,
+            test_pairs,
+            out,
+            overrides,
+        } => {
+            use huge::selector_accuracy as e19;
+            let c = RunConfig::load(&config, &overrides)?;
+            let options = e19::Options {
+                queries,
+                seeds,
+                steps,
+                distances,
+                test_pairs,
+            };
+            let points = e19::measure(&c, &options)?;
+            let w = e19::write(&config, points, &options, &out)?;
+            print!("{}", std::fs::read_to_string(&w.markdown)?);
+            println!("\n{}, {}", w.csv.display(), w.png.display());
             Ok(())
         }
         Command::Heatmap {
