@@ -304,6 +304,9 @@ fn selector_accuracy_on_another_benchmark_is_refused_naming_it() {
     let maze = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maze.toml");
     let (code, stderr) = huge(&["selector-accuracy", maze.to_str().unwrap()], dir.path());
     assert_ne!(code, 0);
-    assert!(stderr.contains("four_rooms") && stderr.contains("maze"), "{stderr}");
+    assert!(
+        stderr.contains("four_rooms") && stderr.contains("maze"),
+        "{stderr}"
+    );
     assert!(!dir.path().join("selector-accuracy").exists());
 }
