@@ -237,7 +237,7 @@ enum Command {
         #[arg(long, value_delimiter = ',', default_value = "100,101,102,103")]
         seeds: Vec<u64>,
         /// Adam steps of training, whatever the number of comparisons.
-        #[arg(long, default_value_t = 2000)]
+        #[arg(long, default_value_t = 1000)]
         steps: usize,
         #[arg(long, value_delimiter = ',', default_value = "0.05,0.1,0.25,0.5,1,4")]
         distances: Vec<f32>,
