@@ -579,3 +579,40 @@ fn the_heatmaps_show_the_saved_selector_and_the_oracle_over_four_rooms() {
     assert!(h.score_range.0 < h.score_range.1, "{h:?}");
     assert!((0.0..=1.0).contains(&h.agreement), "{h:?}");
 }
+
+#[test]
+fn a_run_that_keeps_its_selectors_history_gets_one_map_per_kept_point() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = RunDir::create(&dir.path().join("series")).unwrap();
+    let overrides: Vec<&str> = TINY
+        .iter()
+        .copied()
+        .chain(["runtime.selector_history_every_episodes=10"])
+        .collect();
+    let outcome = run_lockstep(
+        &config(&overrides),
+        0,
+        &run_dir,
+        &AtomicBool::new(false),
+        &mut Silent,
+    )
+    .unwrap();
+    let out = dir.path().join("maps");
+    let h = huge::heatmap::write_heatmaps(&run_dir.path, &out, 1).unwrap();
+    let kept: Vec<u64> = h.series.iter().map(|(e, _, _)| *e).collect();
+    let expected: Vec<u64> = (1..=outcome.summary.episodes / 10)
+        .map(|k| 10 * k)
+        .collect();
+    assert!(expected.len() >= 3, "{:?}", outcome.summary);
+    assert_eq!(kept, expected);
+    for (_, png, agreement) in &h.series {
+        assert_eq!(&std::fs::read(png).unwrap()[1..4], b"PNG");
+        assert!((0.0..=1.0).contains(agreement));
+    }
+    // The selector changes over the run: not every kept map is the same.
+    let first = std::fs::read(&h.series[0].1).unwrap();
+    assert!(h
+        .series
+        .iter()
+        .any(|(_, png, _)| std::fs::read(png).unwrap() != first));
+}

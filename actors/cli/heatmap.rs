@@ -1,7 +1,9 @@
 //! `huge heatmap RUN_DIR --out DIR`: the goal selector's scores f(s, g) over Four Rooms, next
 //! to the oracle's distance to the goal, as two 64x64 pictures (Appendix E.20): where the run's
 //! saved selector (`checkpoints/selector.safetensors`) would send exploration, and where it
-//! should. The walls are drawn over both.
+//! should. The walls are drawn over both. A lockstep run that kept its selector's history
+//! (`runtime.selector_history_every_episodes`) also gets one map per kept point, to watch the
+//! selector learn over the run.
 
 use anyhow::{bail, Context, Result};
 use huge_config::EnvConfig;
@@ -21,6 +23,28 @@ pub struct Heatmaps {
     /// How often the selector orders two free pixels as the oracle does (higher score, smaller
     /// distance): one pair per free pixel, paired by a fixed stride through them.
     pub agreement: f64,
+    /// The selector's history, by episode: `selector-e<episodes>.png` and its agreement.
+    pub series: Vec<(u64, PathBuf, f64)>,
+}
+
+/// The selector history a run kept, in episode order.
+fn history(checkpoints: &Path) -> Vec<(u64, PathBuf)> {
+    let mut kept: Vec<(u64, PathBuf)> = std::fs::read_dir(checkpoints)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|entry| {
+            let name = entry.file_name().into_string().ok()?;
+            let episodes = name
+                .strip_prefix("selector-e")?
+                .strip_suffix(".safetensors")?
+                .parse()
+                .ok()?;
+            Some((episodes, entry.path()))
+        })
+        .collect();
+    kept.sort();
+    kept
 }
 
 pub fn write_heatmaps(run_dir: &Path, out: &Path, scale: u32) -> Result<Heatmaps> {
@@ -53,7 +77,6 @@ pub fn write_heatmaps(run_dir: &Path, out: &Path, scale: u32) -> Result<Heatmaps
         },
     );
     drop(guard);
-    huge_learn::weights::load_checkpoint(&mut selector.vs, &checkpoint)?;
     // The pixel centres as states, row by row from the top (+y) as the render draws them.
     let half = params.arena_half_size;
     let n = RENDER_SIZE;
@@ -66,8 +89,13 @@ pub fn write_heatmaps(run_dir: &Path, out: &Path, scale: u32) -> Result<Heatmaps
         }
     }
     let goal = env.final_goal().to_vec();
-    let mut scores = Vec::new();
-    selector.score_into(&states, &goal, &mut scores);
+    let mut scores_of = |checkpoint: &Path| -> Result<Vec<f32>> {
+        huge_learn::weights::load_checkpoint(&mut selector.vs, checkpoint)?;
+        let mut scores = Vec::new();
+        selector.score_into(&states, &goal, &mut scores);
+        Ok(scores)
+    };
+    let scores = scores_of(&checkpoint)?;
     let distances: Vec<f32> = states
         .chunks(2)
         .map(|s| env.oracle_distance(s, &goal))
@@ -114,20 +142,33 @@ pub fn write_heatmaps(run_dir: &Path, out: &Path, scale: u32) -> Result<Heatmaps
         .write_png(&oracle_png, scale)
         .with_context(|| format!("writing {}", oracle_png.display()))?;
     let free: Vec<usize> = (0..n * n).filter(|&p| !is_wall(p)).collect();
-    let (mut agree, mut pairs) = (0usize, 0usize);
-    let m = free.len();
-    for i in 0..m {
-        let (a, b) = (free[i], free[(i * 7919 + 1) % m]);
-        if distances[a] == distances[b] {
-            continue;
+    let agreement = |scores: &[f32]| {
+        let (mut agree, mut pairs) = (0usize, 0usize);
+        let m = free.len();
+        for i in 0..m {
+            let (a, b) = (free[i], free[(i * 7919 + 1) % m]);
+            if distances[a] == distances[b] {
+                continue;
+            }
+            pairs += 1;
+            agree += ((scores[a] > scores[b]) == (distances[a] < distances[b])) as usize;
         }
-        pairs += 1;
-        agree += ((scores[a] > scores[b]) == (distances[a] < distances[b])) as usize;
+        agree as f64 / pairs.max(1) as f64
+    };
+    let mut series = Vec::new();
+    for (episodes, kept) in history(&run.path.join("checkpoints")) {
+        let kept_scores = scores_of(&kept)?;
+        let png = out.join(format!("selector-e{episodes:07}.png"));
+        paint(&kept_scores, true)
+            .write_png(&png, scale)
+            .with_context(|| format!("writing {}", png.display()))?;
+        series.push((episodes, png, agreement(&kept_scores)));
     }
     Ok(Heatmaps {
         selector_png,
         oracle_png,
         score_range: range(&scores),
-        agreement: agree as f64 / pairs.max(1) as f64,
+        agreement: agreement(&scores),
+        series,
     })
 }

@@ -475,6 +475,13 @@ fn real_main() -> Result<()> {
                 h.score_range.0,
                 h.score_range.1
             );
+            for (episodes, png, agreement) in &h.series {
+                println!(
+                    "{}: after {episodes} episodes, {:.1} %",
+                    png.display(),
+                    100.0 * agreement
+                );
+            }
             Ok(())
         }
         Command::Check { config, overrides } => {

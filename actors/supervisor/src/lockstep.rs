@@ -190,6 +190,10 @@ pub fn run_lockstep(
         if schedule.checkpoints_at(episodes) {
             save_checkpoints(run_dir, &learner, &selector, uses_selector)?;
         }
+        let history = config.runtime.selector_history_every_episodes as u64;
+        if uses_selector && history > 0 && episodes % history == 0 {
+            selector.save_checkpoint(&run_dir.selector_history(episodes))?;
+        }
     }
     if last_eval_episode != episodes {
         evaluate(

@@ -622,6 +622,10 @@ pub struct RuntimeConfig {
     pub torch_threads: i32,
     /// Write policy and selector checkpoints every this many episodes (and at the end).
     pub checkpoint_every_episodes: usize,
+    /// Lockstep runs: also keep the goal selector as it is every this many episodes
+    /// (`checkpoints/selector-e<episodes>.safetensors`), for `huge heatmap`'s series over a
+    /// run (Appendix E.20). 0: keep none.
+    pub selector_history_every_episodes: usize,
 }
 
 impl Default for RuntimeConfig {
@@ -629,6 +633,7 @@ impl Default for RuntimeConfig {
         RuntimeConfig {
             torch_threads: 1,
             checkpoint_every_episodes: 1000,
+            selector_history_every_episodes: 0,
         }
     }
 }

@@ -71,6 +71,12 @@ impl RunDir {
         self.path.join("curve.png")
     }
     /// `checkpoints/<model>.safetensors` (policy, selector, replay).
+    /// The goal selector as it was after `episodes` episodes
+    /// (`runtime.selector_history_every_episodes`).
+    pub fn selector_history(&self, episodes: u64) -> PathBuf {
+        self.checkpoint(&format!("selector-e{episodes:07}"))
+    }
+
     pub fn checkpoint(&self, model: &str) -> PathBuf {
         self.path
             .join("checkpoints")
