@@ -482,6 +482,39 @@ fn bc_without_demonstrations_is_refused_naming_run_demos() {
 }
 
 #[test]
+fn a_method_that_learns_from_labels_with_none_per_round_is_refused_naming_the_key() {
+    for algorithm in ["human_preferences", "huge", "ddl", "labelled_goal"] {
+        let overrides: Vec<String> = vec![
+            format!("run.algorithm={algorithm}"),
+            "labels.per_round=0".into(),
+        ];
+        let err = RunConfig::load(
+            Path::new(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/configs/four_rooms.toml"
+            )),
+            &overrides,
+        )
+        .unwrap_err();
+        let message = format!("{err:#}");
+        assert!(
+            message.contains("labels.per_round") && message.contains(algorithm),
+            "{message}"
+        );
+    }
+    // A method that asks for none may say so.
+    let overrides: Vec<String> = vec!["run.algorithm=gcsl".into(), "labels.per_round=0".into()];
+    RunConfig::load(
+        Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/four_rooms.toml"
+        )),
+        &overrides,
+    )
+    .unwrap();
+}
+
+#[test]
 fn bc_plus_huge_starts_its_episodes_from_the_pretrained_policy_and_a_warm_selector() {
     let dir = tempfile::tempdir().unwrap();
     let demos = dir.path().join("demos.safetensors");

@@ -440,7 +440,12 @@ fn more_queries_per_round_than_the_query_topic_holds_are_refused() {
     assert!(refusal("labels.per_round=65").contains("<= 64"));
     let c = parse(&paper_config(), &["labels.per_round=64"]).unwrap();
     assert_eq!(c.labels.per_round, MAX_QUERIES_PER_ROUND);
-    parse(&paper_config(), &["labels.per_round=0"]).expect("no queries: allowed");
+    assert!(refusal("labels.per_round=0").contains("no labels at all"));
+    parse(
+        &paper_config(),
+        &["labels.per_round=0", "run.algorithm=gcsl"],
+    )
+    .expect("no queries for a method that asks none: allowed");
 }
 
 #[test]

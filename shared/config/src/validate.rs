@@ -427,6 +427,17 @@ impl RunConfig {
             Some((MAX_TRAJECTORIES_KEPT, "trajectories kept in memory")),
         )?;
         count("labels.from_last_steps", b.from_last_steps, 1, None)?;
+        if b.per_round == 0 && self.run.algorithm.learns_from_labels() {
+            return refuse(
+                "labels.per_round",
+                format!(
+                    "0 labels per round leaves run.algorithm = \"{}\" with no labels at all; it \
+                     learns from {} (run.algorithm = \"gcsl\" asks for none)",
+                    self.run.algorithm.name(),
+                    self.run.algorithm.uses()
+                ),
+            );
+        }
         real32("labels.noise_std", b.noise_std, Low::AtLeast(0.0), None)?;
         real32(
             "labels.min_difference",
