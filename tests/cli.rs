@@ -156,7 +156,7 @@ fn a_report_of_a_folder_that_is_no_run_names_it() {
 #[test]
 fn inspecting_a_run_without_a_replay_buffer_names_the_file_and_why() {
     let dir = tempfile::tempdir().unwrap();
-    let run = run_with_only_a_config(dir.path(), "lockstep-run");
+    let run = run_with_only_a_config(dir.path(), "new-run");
     let (code, stderr) = huge(&["inspect", run.to_str().unwrap()], dir.path());
     assert_ne!(code, 0);
     assert!(
@@ -164,7 +164,7 @@ fn inspecting_a_run_without_a_replay_buffer_names_the_file_and_why() {
         "{stderr}"
     );
     assert!(
-        stderr.contains("a --lockstep run does not save one"),
+        stderr.contains("runtime.checkpoint_every_episodes"),
         "{stderr}"
     );
     let (code, stderr) = huge(&["inspect", "no-such-run"], dir.path());

@@ -126,7 +126,8 @@ pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
     if !replay.exists() {
         bail!(
             "{}: no replay buffer yet (the learner of a multi-process run saves it every \
-             pipeline.checkpoint_every_s; a --lockstep run does not save one)",
+             pipeline.checkpoint_every_s, a --lockstep run every \
+             runtime.checkpoint_every_episodes and at its end)",
             replay.display()
         );
     }

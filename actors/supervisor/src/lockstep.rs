@@ -230,6 +230,8 @@ fn save_checkpoints(
     uses_selector: bool,
 ) -> Result<()> {
     learner.save_checkpoint(&run_dir.checkpoint("policy"))?;
+    // For `huge inspect`: what the policy learnt from.
+    learner.save_replay(&run_dir.checkpoint("replay"))?;
     if uses_selector {
         selector.save_checkpoint(&run_dir.checkpoint("selector"))?;
     }
