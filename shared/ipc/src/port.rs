@@ -371,10 +371,7 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
     /// process; outside readers do not count.
     pub fn consumers(&self) -> usize {
         let mut members = 0;
-        self.service.dynamic_config().list_subscribers(|s| {
-            members += usize::from(s.subscriber_name.as_str() == MEMBER_PORT);
-            CallbackProgression::Continue
-        });
+        self.for_each_member(|_| members += 1);
         members
     }
 
@@ -384,13 +381,18 @@ impl<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'stati
             return self.consumers();
         };
         members.clear();
+        self.for_each_member(|id| members.push(id));
+        members.len()
+    }
+
+    /// Calls `each` with the id of every member subscriber of the topic.
+    fn for_each_member(&self, mut each: impl FnMut(u128)) {
         self.service.dynamic_config().list_subscribers(|s| {
             if s.subscriber_name.as_str() == MEMBER_PORT {
-                members.push(s.subscriber_id.value());
+                each(s.subscriber_id.value());
             }
             CallbackProgression::Continue
         });
-        members.len()
     }
 }
 
