@@ -27,26 +27,6 @@ pub struct Heatmaps {
     pub series: Vec<(u64, PathBuf, f64)>,
 }
 
-/// The selector history a run kept, in episode order.
-fn history(checkpoints: &Path) -> Vec<(u64, PathBuf)> {
-    let mut kept: Vec<(u64, PathBuf)> = std::fs::read_dir(checkpoints)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|entry| {
-            let name = entry.file_name().into_string().ok()?;
-            let episodes = name
-                .strip_prefix("selector-e")?
-                .strip_suffix(".safetensors")?
-                .parse()
-                .ok()?;
-            Some((episodes, entry.path()))
-        })
-        .collect();
-    kept.sort();
-    kept
-}
-
 pub fn write_heatmaps(run_dir: &Path, out: &Path, scale: u32) -> Result<Heatmaps> {
     let run = RunDir::at(run_dir);
     let config = run.read_config(&[])?;
@@ -156,7 +136,7 @@ pub fn write_heatmaps(run_dir: &Path, out: &Path, scale: u32) -> Result<Heatmaps
         agree as f64 / pairs.max(1) as f64
     };
     let mut series = Vec::new();
-    for (episodes, kept) in history(&run.path.join("checkpoints")) {
+    for (episodes, kept) in run.selector_history_kept() {
         let kept_scores = scores_of(&kept)?;
         let png = out.join(format!("selector-e{episodes:07}.png"));
         paint(&kept_scores, true)

@@ -28,6 +28,9 @@ pub struct SolvedEvaluation {
 /// The label database's file name (people's answers, through the web labeller).
 pub const LABELS_DB: &str = "labels.sqlite";
 
+/// The name of a kept selector checkpoint before its episode count.
+const SELECTOR_HISTORY: &str = "selector-e";
+
 /// An existing (or new) run directory and the paths in it.
 #[derive(Clone, Debug)]
 pub struct RunDir {
@@ -70,13 +73,33 @@ impl RunDir {
     pub fn curve_path(&self) -> PathBuf {
         self.path.join("curve.png")
     }
-    /// `checkpoints/<model>.safetensors` (policy, selector, replay).
     /// The goal selector as it was after `episodes` episodes
     /// (`runtime.selector_history_every_episodes`).
     pub fn selector_history(&self, episodes: u64) -> PathBuf {
-        self.checkpoint(&format!("selector-e{episodes:07}"))
+        self.checkpoint(&format!("{SELECTOR_HISTORY}{episodes:07}"))
     }
 
+    /// The selector history the run kept ([`Self::selector_history`]), in episode order.
+    pub fn selector_history_kept(&self) -> Vec<(u64, PathBuf)> {
+        let mut kept: Vec<(u64, PathBuf)> = std::fs::read_dir(self.path.join("checkpoints"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter_map(|entry| {
+                let name = entry.file_name().into_string().ok()?;
+                let episodes = name
+                    .strip_prefix(SELECTOR_HISTORY)?
+                    .strip_suffix(".safetensors")?
+                    .parse()
+                    .ok()?;
+                Some((episodes, entry.path()))
+            })
+            .collect();
+        kept.sort();
+        kept
+    }
+
+    /// `checkpoints/<model>.safetensors` (policy, selector, replay).
     pub fn checkpoint(&self, model: &str) -> PathBuf {
         self.path
             .join("checkpoints")
