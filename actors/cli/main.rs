@@ -455,7 +455,7 @@ fn real_main() -> Result<()> {
                 test_pairs,
             };
             let points = e19::measure(&c, &options)?;
-            let w = e19::write(&config, points, &options, &out)?;
+            let w = e19::write(&config, &points, &options, &out)?;
             print!("{}", std::fs::read_to_string(&w.markdown)?);
             println!("\n{}, {}", w.csv.display(), w.png.display());
             Ok(())

@@ -38,7 +38,6 @@ pub struct Written {
     pub csv: PathBuf,
     pub markdown: PathBuf,
     pub png: PathBuf,
-    pub points: Vec<Point>,
 }
 
 /// A state drawn uniformly over the free space (the arena less walls and their margins).
@@ -175,13 +174,13 @@ fn summary(points: &[Point], queries: usize, distance: f32) -> (f64, f64) {
 
 pub fn write(
     config_path: &Path,
-    points: Vec<Point>,
+    points: &[Point],
     options: &Options,
     out: &Path,
 ) -> Result<Written> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut csv = String::from("seed,queries,distance,accuracy\n");
-    for p in &points {
+    for p in points {
         writeln!(
             csv,
             "{},{},{},{:.4}",
@@ -210,7 +209,7 @@ pub fn write(
     for &q in &options.queries {
         write!(md, "| {q} |")?;
         for &d in &options.distances {
-            let (mean, std) = summary(&points, q, d);
+            let (mean, std) = summary(points, q, d);
             write!(md, " {mean:.3} +- {std:.3} |")?;
         }
         md.push('\n');
@@ -219,14 +218,13 @@ pub fn write(
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
 
     let png = out.join("selector-accuracy.png");
-    plot(&points, options, &png)
+    plot(points, options, &png)
         .map_err(|e| anyhow::anyhow!("{e}"))
         .with_context(|| format!("drawing {}", png.display()))?;
     Ok(Written {
         csv: csv_path,
         markdown: md_path,
         png,
-        points,
     })
 }
 
