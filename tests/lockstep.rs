@@ -4,11 +4,12 @@ use huge_config::RunConfig;
 use huge_report::read_metrics;
 use huge_runtime::RunDir;
 use huge_supervisor::record::Silent;
-use huge_supervisor::run_lockstep;
+use huge_supervisor::{run_lockstep, LockstepOutcome};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
-fn config(overrides: &[&str]) -> RunConfig {
+/// The shipped Four Rooms config with `overrides`, or why it is refused.
+fn load(overrides: &[&str]) -> Result<RunConfig, huge_config::ConfigError> {
     let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
     RunConfig::load(
         Path::new(concat!(
@@ -17,7 +18,15 @@ fn config(overrides: &[&str]) -> RunConfig {
         )),
         &overrides,
     )
-    .unwrap()
+}
+
+fn config(overrides: &[&str]) -> RunConfig {
+    load(overrides).unwrap()
+}
+
+/// A lockstep run to its end (no stop request), silent.
+fn run_to_end(config: &RunConfig, seed: u64, run_dir: &RunDir) -> LockstepOutcome {
+    run_lockstep(config, seed, run_dir, &AtomicBool::new(false), &mut Silent).unwrap()
 }
 
 /// Label rounds in `episodes` episodes, counted by hand: one after each episode `e` past the
@@ -50,14 +59,7 @@ fn a_seeded_lockstep_run_is_deterministic() {
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, seed: u64| {
         let run_dir = RunDir::create(&dir.path().join(name)).unwrap();
-        let outcome = run_lockstep(
-            &config(TINY),
-            seed,
-            &run_dir,
-            &AtomicBool::new(false),
-            &mut Silent,
-        )
-        .unwrap();
+        let outcome = run_to_end(&config(TINY), seed, &run_dir);
         let rows: Vec<_> = outcome
             .rows
             .iter()
@@ -104,14 +106,7 @@ fn a_short_run_learns_to_reach_a_goal_in_the_start_room() {
         // untrained policy that passes within 0.05 of this near goal already counts as solved.
         "eval.stop_at_goal=false",
     ];
-    let outcome = run_lockstep(
-        &config(&overrides),
-        0,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    let outcome = run_to_end(&config(&overrides), 0, &run_dir);
     let first = outcome.rows.first().unwrap();
     let best = outcome
         .rows
@@ -150,14 +145,7 @@ fn a_short_run_learns_to_reach_a_goal_in_the_start_room() {
 fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = RunDir::create(&dir.path().join("r")).unwrap();
-    let outcome = run_lockstep(
-        &config(TINY),
-        1,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    let outcome = run_to_end(&config(TINY), 1, &run_dir);
     let p = &run_dir.path;
     let resolved = RunConfig::load(&p.join("config.toml"), &[]).unwrap();
     assert_eq!(resolved.seed, 1, "the resolved config records the seed");
@@ -234,14 +222,7 @@ fn horizon_accounting_charges_the_horizon_per_episode_like_the_papers_code() {
         "run.timesteps=700",
         "run.algorithm=gcsl",
     ]);
-    let outcome = run_lockstep(
-        &config(&overrides),
-        3,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    let outcome = run_to_end(&config(&overrides), 3, &run_dir);
     let last = outcome.rows.last().unwrap();
     assert_eq!(last.episodes, 10, "700 / horizon 70 = 10 episodes");
     assert!(
@@ -282,8 +263,7 @@ fn every_shipped_config_checks_and_runs_a_few_episodes() {
         let config = RunConfig::load(&path, &overrides).unwrap_or_else(|e| panic!("{e}"));
         let dir = tempfile::tempdir().unwrap();
         let run_dir = RunDir::create(&dir.path().join("r")).unwrap();
-        let outcome =
-            run_lockstep(&config, 0, &run_dir, &AtomicBool::new(false), &mut Silent).unwrap();
+        let outcome = run_to_end(&config, 0, &run_dir);
         assert!(
             outcome.rows.last().unwrap().timesteps >= 300,
             "{}",
@@ -327,14 +307,7 @@ fn a_short_seeded_lockstep_run_gives_the_held_metrics_rows() {
     ];
     let dir = tempfile::tempdir().unwrap();
     let run_dir = RunDir::create(&dir.path().join("held")).unwrap();
-    run_lockstep(
-        &config(&overrides),
-        0,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    run_to_end(&config(&overrides), 0, &run_dir);
     let csv = std::fs::read_to_string(run_dir.path.join("metrics.csv")).unwrap();
     let without_wall: String = csv
         .lines()
@@ -365,14 +338,7 @@ fn go_explore_covers_more_of_four_rooms_than_uniform_random_actions_at_the_same_
             "eval.every_episodes=1000",
         ];
         overrides.extend_from_slice(method);
-        let outcome = run_lockstep(
-            &config(&overrides),
-            2,
-            &run_dir,
-            &AtomicBool::new(false),
-            &mut Silent,
-        )
-        .unwrap();
+        let outcome = run_to_end(&config(&overrides), 2, &run_dir);
         assert!(outcome.summary.timesteps >= 8000);
         outcome.summary.visited_cells.unwrap()
     };
@@ -445,14 +411,7 @@ fn bc_on_five_demonstrations_reproduces_its_demonstrator_from_their_start() {
         "learner.hidden=[64, 64]",
         "bc.updates=1500",
     ];
-    let outcome = run_lockstep(
-        &config(&overrides),
-        0,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    let outcome = run_to_end(&config(&overrides), 0, &run_dir);
     let s = &outcome.summary;
     assert_eq!(s.episodes, 0, "BC runs no episodes of its own: {s:?}");
     assert_eq!(
@@ -463,33 +422,15 @@ fn bc_on_five_demonstrations_reproduces_its_demonstrator_from_their_start() {
 
 #[test]
 fn bc_without_demonstrations_is_refused_naming_run_demos() {
-    let overrides: Vec<String> = vec!["run.algorithm=bc".into()];
-    let err = RunConfig::load(
-        Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/configs/four_rooms.toml"
-        )),
-        &overrides,
-    )
-    .unwrap_err();
+    let err = load(&["run.algorithm=bc"]).unwrap_err();
     assert!(format!("{err:#}").contains("run.demos"), "{err:#}");
 }
 
 #[test]
 fn a_method_that_learns_from_labels_with_none_per_round_is_refused_naming_the_key() {
     for algorithm in ["human_preferences", "huge", "ddl", "labelled_goal"] {
-        let overrides: Vec<String> = vec![
-            format!("run.algorithm={algorithm}"),
-            "labels.per_round=0".into(),
-        ];
-        let err = RunConfig::load(
-            Path::new(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/configs/four_rooms.toml"
-            )),
-            &overrides,
-        )
-        .unwrap_err();
+        let key = format!("run.algorithm={algorithm}");
+        let err = load(&[key.as_str(), "labels.per_round=0"]).unwrap_err();
         let message = format!("{err:#}");
         assert!(
             message.contains("labels.per_round") && message.contains(algorithm),
@@ -497,15 +438,7 @@ fn a_method_that_learns_from_labels_with_none_per_round_is_refused_naming_the_ke
         );
     }
     // A method that asks for none may say so.
-    let overrides: Vec<String> = vec!["run.algorithm=gcsl".into(), "labels.per_round=0".into()];
-    RunConfig::load(
-        Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/configs/four_rooms.toml"
-        )),
-        &overrides,
-    )
-    .unwrap();
+    load(&["run.algorithm=gcsl", "labels.per_round=0"]).unwrap();
 }
 
 #[test]
@@ -523,14 +456,7 @@ fn bc_plus_huge_starts_its_episodes_from_the_pretrained_policy_and_a_warm_select
         "bc.updates=1500",
         "bc.selector_pairs=200",
     ]);
-    let outcome = run_lockstep(
-        &config(&overrides),
-        0,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    let outcome = run_to_end(&config(&overrides), 0, &run_dir);
     let first = &outcome.rows[0];
     assert_eq!(first.episodes, 0);
     assert_eq!(
@@ -547,16 +473,7 @@ fn a_selector_frozen_by_distance_asks_no_labels_once_exploration_got_that_close(
         let run_dir = RunDir::create(&dir.path().join("frozen")).unwrap();
         let mut overrides = TINY.to_vec();
         overrides.extend(freeze);
-        run_lockstep(
-            &config(&overrides),
-            0,
-            &run_dir,
-            &AtomicBool::new(false),
-            &mut Silent,
-        )
-        .unwrap()
-        .summary
-        .labels
+        run_to_end(&config(&overrides), 0, &run_dir).summary.labels
     };
     assert!(labels_with(None) > 0);
     // Every state is within 100 of the goal: frozen before the first round.
@@ -575,7 +492,7 @@ fn labelled_goal_spends_each_rounds_comparisons_on_one_knockout_for_the_next_fro
     let mut overrides = TINY.to_vec();
     overrides.extend_from_slice(&["run.algorithm=labelled_goal", "labels.per_round=4"]);
     let config = config(&overrides);
-    let outcome = run_lockstep(&config, 0, &run_dir, &AtomicBool::new(false), &mut Silent).unwrap();
+    let outcome = run_to_end(&config, 0, &run_dir);
     let s = &outcome.summary;
     // Four comparisons pick one of five candidates, at HUGE's label rounds.
     let rounds = label_rounds(&config, s.episodes);
@@ -587,14 +504,7 @@ fn labelled_goal_spends_each_rounds_comparisons_on_one_knockout_for_the_next_fro
 fn the_heatmaps_show_the_saved_selector_and_the_oracle_over_four_rooms() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = RunDir::create(&dir.path().join("heat")).unwrap();
-    run_lockstep(
-        &config(TINY),
-        0,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    run_to_end(&config(TINY), 0, &run_dir);
     let out = dir.path().join("maps");
     let h = huge::heatmap::write_heatmaps(&run_dir.path, &out, 2).unwrap();
     for png in [&h.selector_png, &h.oracle_png] {
@@ -616,14 +526,7 @@ fn a_run_that_keeps_its_selectors_history_gets_one_map_per_kept_point() {
         .copied()
         .chain(["runtime.selector_history_every_episodes=10"])
         .collect();
-    let outcome = run_lockstep(
-        &config(&overrides),
-        0,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    let outcome = run_to_end(&config(&overrides), 0, &run_dir);
     let out = dir.path().join("maps");
     let h = huge::heatmap::write_heatmaps(&run_dir.path, &out, 1).unwrap();
     let kept: Vec<u64> = h.series.iter().map(|(e, _, _)| *e).collect();
@@ -648,14 +551,7 @@ fn a_run_that_keeps_its_selectors_history_gets_one_map_per_kept_point() {
 fn a_lockstep_run_saves_its_replay_buffer_and_huge_inspect_reads_it() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = RunDir::create(&dir.path().join("inspect")).unwrap();
-    let outcome = run_lockstep(
-        &config(TINY),
-        0,
-        &run_dir,
-        &AtomicBool::new(false),
-        &mut Silent,
-    )
-    .unwrap();
+    let outcome = run_to_end(&config(TINY), 0, &run_dir);
     let inspection = huge::inspect::inspect_run(&run_dir.path).unwrap();
     // Every training episode, within the buffer's 1,000 trajectories.
     let episodes = outcome.summary.episodes as usize;

@@ -85,21 +85,6 @@ fn trajectories_and_labels_are_neither_lost_nor_duplicated_between_processes() {
     assert_eq!(counter(&dir, "rollout-0", "dropped_trajectories"), 0);
 }
 
-/// The episode counts of metrics.csv's rows, asserted strictly increasing.
-fn assert_each_evaluation_point_once(dir: &std::path::Path) -> Vec<u64> {
-    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let episodes: Vec<u64> = metrics
-        .lines()
-        .skip(1)
-        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
-    assert!(
-        episodes.windows(2).all(|w| w[0] < w[1]),
-        "an evaluation point was evaluated twice:\n{metrics}"
-    );
-    episodes
-}
-
 #[test]
 fn a_worker_that_waits_for_the_learner_evaluates_once_per_evaluation_point() {
     // Regression: rollout worker 0 checked "is this an evaluation episode?" at the top of its

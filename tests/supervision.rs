@@ -479,12 +479,5 @@ fn a_storm_of_twenty_kills_and_stops_leaves_the_run_paced_and_labelled_to_its_bu
         "{labels} labels in {episodes} episodes under the storm, {quiet_labels} in \
          {quiet_episodes} without it"
     );
-    // Every evaluation point at most once, in order.
-    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let points: Vec<u64> = metrics
-        .lines()
-        .skip(1)
-        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
-        .collect();
-    assert!(points.windows(2).all(|w| w[0] < w[1]), "{metrics}");
+    assert_each_evaluation_point_once(&dir);
 }

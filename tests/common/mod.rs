@@ -228,3 +228,18 @@ pub fn tempdir() -> (tempfile::TempDir, PathBuf) {
     let p = t.path().join("run");
     (t, p)
 }
+
+/// The episode counts of metrics.csv's rows, asserted strictly increasing.
+pub fn assert_each_evaluation_point_once(dir: &std::path::Path) -> Vec<u64> {
+    let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let episodes: Vec<u64> = metrics
+        .lines()
+        .skip(1)
+        .map(|row| row.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert!(
+        episodes.windows(2).all(|w| w[0] < w[1]),
+        "an evaluation point was evaluated twice:\n{metrics}"
+    );
+    episodes
+}
