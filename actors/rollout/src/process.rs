@@ -59,7 +59,7 @@ pub fn evaluate_keeping_solved(
 ) -> Result<Evaluation> {
     let (paper_episodes, robust_episodes) = (config.eval.episodes, config.eval.robust_episodes);
     let evaluation = worker.evaluate(paper_episodes, robust_episodes);
-    if evaluation.robust.success >= config.run.success_threshold as f64 {
+    if reaches_threshold(evaluation.robust.success, config.run.success_threshold) {
         worker.save_policy_checkpoint(&run_dir.solved_policy())?;
         let record = SolvedEvaluation {
             episodes: worker.episodes * config.pipeline.rollout_workers.max(1) as u64,
@@ -72,6 +72,12 @@ pub fn evaluate_keeping_solved(
         huge_runtime::status::write_json_atomic(&run_dir.solved_evaluation(), &record)?;
     }
     Ok(evaluation)
+}
+
+/// Whether a success ratio reaches `run.success_threshold`, compared in f32 as the metrics
+/// rows (which decide whether a run is solved) store it: in f64, 8/10 falls short of 0.8f32.
+pub fn reaches_threshold(success: f64, threshold: f32) -> bool {
+    success as f32 >= threshold
 }
 
 fn finite(v: f32) -> Option<f64> {
@@ -214,4 +220,29 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         rt.beat()?;
     }
     rt.beat_now()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::reaches_threshold;
+
+    #[test]
+    fn a_success_equal_to_the_threshold_reaches_it_as_the_metrics_rows_count_it() {
+        // A metrics row stores the success as f32 and counts it solved at f32 equality; the
+        // solved policy must be saved at the same evaluations, or a solved run has none.
+        for (solved, episodes, threshold) in
+            [(8, 10, 0.8f32), (3, 10, 0.3), (6, 10, 0.6), (9, 10, 0.9)]
+        {
+            let success = solved as f64 / episodes as f64;
+            assert!(
+                reaches_threshold(success, threshold),
+                "{solved}/{episodes} vs {threshold}"
+            );
+            assert_eq!(
+                reaches_threshold(success, threshold),
+                success as f32 >= threshold
+            );
+        }
+        assert!(!reaches_threshold(7.0 / 10.0, 0.8));
+    }
 }
