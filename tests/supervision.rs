@@ -481,3 +481,52 @@ fn a_storm_of_twenty_kills_and_stops_leaves_the_run_paced_and_labelled_to_its_bu
     );
     assert_each_evaluation_point_once(&dir);
 }
+
+fn signal(pid: u32, signal: i32) {
+    // SAFETY: kill(2) on an actor of the run this test started.
+    unsafe {
+        libc::kill(pid as i32, signal);
+    }
+}
+
+#[test]
+fn a_rollout_worker_with_work_and_no_progress_is_restarted_as_stalled_before_any_hang_counts() {
+    // Hang detection is pushed out of reach (10 minutes): only the stall rule can restart it.
+    // A stopped worker stands in for one whose loop beats without doing episodes (its status
+    // is what the supervisor judges): not waiting for the learner, and its count stays put.
+    let (_t, dir) = tempdir();
+    let mut run = start_run(
+        &dir,
+        &[
+            "run.timesteps=1000000",
+            "run.stop_on_success=false",
+            "pipeline.hung_after_s=600",
+            "pipeline.stalled_after_s=3",
+        ],
+    );
+    wait_on_run(&mut run, &dir, Duration::from_secs(60), "20 episodes", || {
+        dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "episodes") >= 20
+    });
+    let pid = status(&dir, "rollout-0").header.pid;
+    // Stopped at a moment its last status says it has work (not waiting for the learner).
+    let stopped_with_work = (0..100).any(|_| {
+        signal(pid, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(50));
+        let s = status(&dir, "rollout-0");
+        let work = s.progress().is_some_and(|p| p.has_work);
+        if !work {
+            signal(pid, libc::SIGCONT);
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        work
+    });
+    assert!(stopped_with_work, "never caught with work to do");
+    // Within wait_for_restart's 30 s: hang detection would take 600.
+    wait_for_restart(&mut run, &dir, "rollout-0", pid);
+    assert!(!alive(pid), "the stalled process must be gone, not left stopped");
+    interrupt(run.id());
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
+    assert!(ok, "{out}");
+    let log = std::fs::read_to_string(dir.join("logs/supervisor.log")).unwrap();
+    assert!(log.contains("killing it as stalled"), "{log}");
+}

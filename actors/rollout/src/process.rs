@@ -129,6 +129,7 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
     // published to nobody would be lost). Counting the topic's subscribers instead would take
     // an outside reader for one of them.
     let (mut have_policy, mut have_selector) = (false, false);
+    rt.status.waiting_for_weights = true;
     while !(have_policy && have_selector) && !rt.should_stop() {
         waiter.wait(
             &[&policy as &dyn WakeSource, &selector],
@@ -139,6 +140,7 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
         have_selector |= selector_now;
         rt.beat()?;
     }
+    rt.status.waiting_for_weights = false;
     while !rt.should_stop() {
         load_latest(&mut worker)?;
         if let Some(evals) = &evals {

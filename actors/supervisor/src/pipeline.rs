@@ -6,7 +6,7 @@
 //! presses Ctrl-C. A stopped or crashed run goes on from where it was (`huge resume`): its
 //! actors resume from their status files and checkpoints, its metrics from `metrics.csv`.
 
-use crate::processes::{ActorProgram, ActorSpec, ActorState, SupervisedChild};
+use crate::processes::{ActorProgram, ActorSpec, ActorState, Fault, SupervisedChild};
 use anyhow::{bail, Context, Result};
 use huge_config::{LabelSource, RunConfig};
 use huge_ipc::{RunNode, Waiter, WakeSource};
@@ -107,7 +107,10 @@ pub fn run_pipeline(
     let mut cleanup_due = false;
     let p = &config.pipeline;
     let tick = Duration::from_millis(100);
-    let hung_after = Duration::from_secs_f64(p.hung_after_s);
+    let limits = (
+        Duration::from_secs_f64(p.hung_after_s),
+        Duration::from_secs_f64(p.stalled_after_s),
+    );
     'supervise: loop {
         waiter.wait(&[&evals as &dyn WakeSource], tick)?;
         let statuses = read_actor_statuses(run_dir);
@@ -118,15 +121,24 @@ pub fn run_pipeline(
             if child.poll()? && child.state != ActorState::Running {
                 cleanup_due = true;
             }
-            if child.state == ActorState::Running
-                && child.is_hung(statuses.get(&child.spec.name), hung_after, now)
-            {
-                tracing::warn!(
-                    actor = child.spec.name,
-                    "no heartbeat for {} s (or none since its start): killing it as hung",
-                    p.hung_after_s
-                );
-                child.kill_as_hung();
+            let fault = (child.state == ActorState::Running)
+                .then(|| child.fault(statuses.get(&child.spec.name), limits, now))
+                .flatten();
+            if let Some(fault) = fault {
+                match fault {
+                    Fault::Hung => tracing::warn!(
+                        actor = child.spec.name,
+                        "no heartbeat for {} s (or none since its start): killing it as hung",
+                        p.hung_after_s
+                    ),
+                    Fault::Stalled => tracing::warn!(
+                        actor = child.spec.name,
+                        "it has had work and made no progress for {} s, though it beats: \
+                         killing it as stalled",
+                        p.stalled_after_s
+                    ),
+                }
+                child.kill_as_failed();
             }
             if child.state == ActorState::Failed && failure.is_none() {
                 failure = Some(format!(

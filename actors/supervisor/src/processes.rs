@@ -77,11 +77,26 @@ pub enum ActorState {
 /// heartbeat count in its status file, or, before its first one, its start (so a process
 /// that never beats is hung after the same time: its start-up deadline). Wall-clock times,
 /// the file's or the ones it carries, can be stepped and are not compared.
+///
+/// And when it last made progress: its work count moved, or it had no work (waiting on
+/// another actor is not its stall). A process that beats but whose count stays put while it
+/// has work is stalled.
 #[derive(Clone, Copy, Debug)]
 pub struct Liveness {
     pid: u32,
     last_sign: Instant,
     beats: Option<u64>,
+    last_progress: Instant,
+    done: Option<u64>,
+}
+
+/// Why the supervisor kills an actor that is still running.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    /// No new heartbeat for longer than `pipeline.hung_after_s` (or none since its start).
+    Hung,
+    /// Heartbeats, but no progress with work to do for longer than `pipeline.stalled_after_s`.
+    Stalled,
 }
 
 impl Liveness {
@@ -90,23 +105,37 @@ impl Liveness {
             pid,
             last_sign: at,
             beats: None,
+            last_progress: at,
+            done: None,
         }
     }
 
     /// Takes note of the process's latest status file, read at `now` (a status of another
     /// process, the earlier incarnation's, is no sign of this one's life).
     pub fn observe(&mut self, status: Option<&ActorStatus>, now: Instant) {
-        let Some(header) = status.map(|s| &s.header).filter(|h| h.pid == self.pid) else {
+        let Some(status) = status.filter(|s| s.header.pid == self.pid) else {
             return;
         };
-        if self.beats != Some(header.beats) {
-            self.beats = Some(header.beats);
+        if self.beats != Some(status.header.beats) {
+            self.beats = Some(status.header.beats);
             self.last_sign = now;
+        }
+        match status.progress() {
+            Some(p) if p.has_work && self.done == Some(p.done) => {}
+            progress => {
+                self.done = progress.map(|p| p.done);
+                self.last_progress = now;
+            }
         }
     }
 
     pub fn silent_for(&self, now: Instant) -> Duration {
         now.saturating_duration_since(self.last_sign)
+    }
+
+    /// How long it has had work and done none of it (zero for a role never judged so).
+    pub fn stalled_for(&self, now: Instant) -> Duration {
+        now.saturating_duration_since(self.last_progress)
     }
 }
 
@@ -163,19 +192,26 @@ impl SupervisedChild {
         self.child.as_ref().map(|c| c.id())
     }
 
-    /// Hung: running, and silent (no new heartbeat, or none since its start) for longer than
-    /// `hung_after`. `status`: its latest status file.
-    pub fn is_hung(
+    /// Whether a running actor is to be killed: hung (silent for longer than `hung_after`)
+    /// or stalled (beating, with work and no progress for longer than `stalled_after`).
+    /// `status`: its latest status file.
+    pub fn fault(
         &mut self,
         status: Option<&ActorStatus>,
-        hung_after: Duration,
+        (hung_after, stalled_after): (Duration, Duration),
         now: Instant,
-    ) -> bool {
+    ) -> Option<Fault> {
         let (Some(liveness), true) = (self.liveness.as_mut(), self.child.is_some()) else {
-            return false;
+            return None;
         };
         liveness.observe(status, now);
-        liveness.silent_for(now) > hung_after
+        if liveness.silent_for(now) > hung_after {
+            Some(Fault::Hung)
+        } else if liveness.stalled_for(now) > stalled_after {
+            Some(Fault::Stalled)
+        } else {
+            None
+        }
     }
 
     /// Reaps the child if it ended, applies the restart policy, restarts after the back-off.
@@ -205,8 +241,8 @@ impl SupervisedChild {
         Ok(true)
     }
 
-    /// Kills a hung actor (its whole group) and handles it as a failure.
-    pub fn kill_as_hung(&mut self) {
+    /// Kills a hung or stalled actor (its whole group) and handles it as a failure.
+    pub fn kill_as_failed(&mut self) {
         if let Some(mut child) = self.child.take() {
             signal_group(child.id(), libc::SIGKILL);
             self.last_exit = child.wait().ok();
@@ -299,7 +335,7 @@ fn signal_group(pid: u32, signal: i32) {
 mod tests {
     use super::*;
     use huge_runtime::status::{Header, RoleStatus};
-    use huge_runtime::LabellerStatus;
+    use huge_runtime::{LabellerStatus, LearnerStatus};
 
     fn status(pid: u32, beats: u64, heartbeat_unix: f64) -> ActorStatus {
         ActorStatus {
@@ -344,5 +380,58 @@ mod tests {
         let now = beat_30 + Duration::from_secs(12);
         liveness.observe(Some(&status(7, 30, far_future)), now);
         assert_eq!(liveness.silent_for(now), Duration::from_secs(12));
+    }
+
+    fn learner(pid: u32, beats: u64, updates: u64, updates_due: u64) -> ActorStatus {
+        ActorStatus {
+            header: Header {
+                name: "learner".into(),
+                pid,
+                beats,
+                ..Default::default()
+            },
+            role: RoleStatus::Learner(LearnerStatus {
+                updates,
+                updates_due,
+                ..Default::default()
+            }),
+        }
+    }
+
+    #[test]
+    fn an_actor_that_beats_with_work_to_do_and_no_progress_is_stalled_however_often_it_beats() {
+        let start = Instant::now();
+        let mut liveness = Liveness::started(7, start);
+        for second in 1..=30u64 {
+            let now = start + Duration::from_secs(second);
+            // Beating every second, owing 500 updates, stuck at 100.
+            liveness.observe(Some(&learner(7, second, 100, 500)), now);
+            assert_eq!(liveness.silent_for(now), Duration::ZERO);
+        }
+        assert_eq!(
+            liveness.stalled_for(start + Duration::from_secs(30)),
+            Duration::from_secs(29),
+            "stalled since its count last moved (its first status)"
+        );
+        // One update done: progress, the clock starts again.
+        let now = start + Duration::from_secs(31);
+        liveness.observe(Some(&learner(7, 31, 101, 499)), now);
+        assert_eq!(liveness.stalled_for(now), Duration::ZERO);
+    }
+
+    #[test]
+    fn an_actor_with_no_work_is_never_stalled_and_roles_that_only_answer_are_not_judged() {
+        let start = Instant::now();
+        let mut learner_liveness = Liveness::started(7, start);
+        let mut labeller_liveness = Liveness::started(8, start);
+        for second in 1..=600u64 {
+            let now = start + Duration::from_secs(second);
+            // Waiting for trajectories: nothing owed, nothing done.
+            learner_liveness.observe(Some(&learner(7, second, 100, 0)), now);
+            labeller_liveness.observe(Some(&status(8, second, 0.0)), now);
+            assert_eq!(learner_liveness.stalled_for(now), Duration::ZERO);
+            assert_eq!(labeller_liveness.stalled_for(now), Duration::ZERO);
+        }
+        assert_eq!(status(8, 1, 0.0).progress(), None);
     }
 }

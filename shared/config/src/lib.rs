@@ -694,6 +694,10 @@ pub struct PipelineConfig {
     /// Actors write a heartbeat this often; one silent for `hung_after_s` counts as hung.
     pub heartbeat_s: f64,
     pub hung_after_s: f64,
+    /// An actor that beats but makes no progress while it has work (the learner owing
+    /// updates, a rollout worker not waiting for the learner) this long is restarted as
+    /// stalled. Longer than the slowest single unit of work (an evaluation of a slow env).
+    pub stalled_after_s: f64,
     /// After a stop message, wait this long before SIGTERM, and as long again before SIGKILL.
     pub grace_s: f64,
     /// The learner writes its weights and its replay buffer this often, so that a restarted
@@ -714,6 +718,7 @@ impl Default for PipelineConfig {
             query_timeout_s: 30.0,
             heartbeat_s: 0.5,
             hung_after_s: 10.0,
+            stalled_after_s: 300.0,
             grace_s: 2.0,
             checkpoint_every_s: 30.0,
             rollout_restart: RestartPolicy::default(),

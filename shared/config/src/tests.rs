@@ -72,6 +72,7 @@ fn a_bad_pipeline_setting_is_refused_naming_the_key() {
         ("pipeline.rollout_workers=0", "pipeline.rollout_workers"),
         ("pipeline.heartbeat_s=0", "pipeline.heartbeat_s"),
         ("pipeline.hung_after_s=0.1", "pipeline.hung_after_s"),
+        ("pipeline.stalled_after_s=0.5", "pipeline.stalled_after_s"),
         (
             "pipeline.checkpoint_every_s=-1",
             "pipeline.checkpoint_every_s",
@@ -488,6 +489,7 @@ fn a_negative_or_endless_time_is_refused() {
             "pipeline.checkpoint_every_s",
         ),
         ("pipeline.hung_after_s=1e20", "pipeline.hung_after_s"),
+        ("pipeline.stalled_after_s=1e20", "pipeline.stalled_after_s"),
         (
             "pipeline.selector_restart.window_s=0",
             "pipeline.selector_restart.window_s",

@@ -570,6 +570,20 @@ impl RunConfig {
             );
         }
         seconds("pipeline.hung_after_s", p.hung_after_s, Low::Above(0.0))?;
+        if p.stalled_after_s <= p.heartbeat_s {
+            return refuse(
+                "pipeline.stalled_after_s",
+                format!(
+                    "expected more than pipeline.heartbeat_s ({}), got {}: every actor would count as stalled",
+                    p.heartbeat_s, p.stalled_after_s
+                ),
+            );
+        }
+        seconds(
+            "pipeline.stalled_after_s",
+            p.stalled_after_s,
+            Low::Above(0.0),
+        )?;
         seconds("pipeline.grace_s", p.grace_s, Low::AtLeast(0.0))?;
         seconds(
             "pipeline.checkpoint_every_s",

@@ -170,6 +170,7 @@ fn keys() -> Vec<(&'static str, Bounds)> {
             },
         ),
         ("pipeline.hung_after_s", above(0.5, WEEK)),
+        ("pipeline.stalled_after_s", above(0.5, WEEK)),
         ("pipeline.grace_s", closed(0.0, WEEK)),
         ("pipeline.checkpoint_every_s", above(0.0, WEEK)),
         ("pipeline.learner_restart.max_restarts", int(0, restarts)),

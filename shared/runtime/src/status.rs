@@ -104,6 +104,9 @@ pub struct RolloutStatus {
     pub learner_resyncs: u64,
     /// Updates it waits for before its next episode (0 when not waiting).
     pub waiting_for_learner: u64,
+    /// Waiting for the first policy and selector weights (a worker that just started).
+    #[serde(default)]
+    pub waiting_for_weights: bool,
     /// Messages this incarnation refused and skipped (another protocol version, a header
     /// that disagrees with its payload): counted, never fatal.
     #[serde(default)]
@@ -278,6 +281,21 @@ impl ActorStatus {
             RoleStatus::WebLabeller(_) => 0,
         }
     }
+    /// What progress detection reads (see [`Progress`]); None for the roles that only answer
+    /// others (the selector trainer, the labellers), whose idleness is not theirs to end.
+    pub fn progress(&self) -> Option<Progress> {
+        match &self.role {
+            RoleStatus::Learner(s) => Some(Progress {
+                done: s.updates,
+                has_work: s.updates_due > 0,
+            }),
+            RoleStatus::Rollout(s) => Some(Progress {
+                done: s.episodes + s.evals,
+                has_work: s.waiting_for_learner == 0 && !s.waiting_for_weights,
+            }),
+            _ => None,
+        }
+    }
     /// What waits in front of it: (name, depth).
     pub fn queues(&self) -> Vec<(&'static str, u64)> {
         match &self.role {
@@ -288,6 +306,15 @@ impl ActorStatus {
             RoleStatus::Labeller(_) => vec![],
         }
     }
+}
+
+/// An actor's work as its status file tells it: a count that moves with every unit done
+/// (updates, episodes, evaluations) and whether it has work it should be doing now. One that
+/// has work and whose count stays put is stalled, however regularly it beats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Progress {
+    pub done: u64,
+    pub has_work: bool,
 }
 
 /// Writes one actor's status file: its header and its role's fields, atomically.
