@@ -504,9 +504,16 @@ fn a_rollout_worker_with_work_and_no_progress_is_restarted_as_stalled_before_any
             "pipeline.stalled_after_s=3",
         ],
     );
-    wait_on_run(&mut run, &dir, Duration::from_secs(60), "20 episodes", || {
-        dir.join("status/rollout-0.json").exists() && counter(&dir, "rollout-0", "episodes") >= 20
-    });
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "20 episodes",
+        || {
+            dir.join("status/rollout-0.json").exists()
+                && counter(&dir, "rollout-0", "episodes") >= 20
+        },
+    );
     let pid = status(&dir, "rollout-0").header.pid;
     // Stopped at a moment its last status says it has work (not waiting for the learner).
     let stopped_with_work = (0..100).any(|_| {
@@ -523,7 +530,10 @@ fn a_rollout_worker_with_work_and_no_progress_is_restarted_as_stalled_before_any
     assert!(stopped_with_work, "never caught with work to do");
     // Within wait_for_restart's 30 s: hang detection would take 600.
     wait_for_restart(&mut run, &dir, "rollout-0", pid);
-    assert!(!alive(pid), "the stalled process must be gone, not left stopped");
+    assert!(
+        !alive(pid),
+        "the stalled process must be gone, not left stopped"
+    );
     interrupt(run.id());
     let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
     assert!(ok, "{out}");

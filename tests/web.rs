@@ -452,3 +452,100 @@ fn the_web_labeller_leaves_when_the_jobs_supervisor_is_killed() {
     let (ok, out) = wait_with_timeout(web, Duration::from_secs(15));
     assert!(ok, "{out}");
 }
+
+/// A port free now (the kernel's pick), for a labeller that must come back on the same one.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn a_supervised_web_labeller_killed_mid_run_comes_back_on_its_address_and_labelling_goes_on() {
+    let (_t, dir) = tempdir();
+    let port = free_port();
+    let bind = format!("pipeline.web.bind=\"127.0.0.1:{port}\"");
+    let mut run = start_run(
+        &dir,
+        &[
+            "pipeline.labels=\"web\"",
+            &bind,
+            "run.timesteps=1000000",
+            "run.stop_on_success=false",
+            "pipeline.query_timeout_s=20",
+        ],
+    );
+    let url = format!("http://127.0.0.1:{port}/");
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "the web labeller",
+        || dir.join("status/web.json").exists() && field(&status(&dir, "web"), "port").is_some(),
+    );
+    let annotator_log = std::fs::File::create(dir.join("annotator.log")).unwrap();
+    let mut annotator = KillOnDrop::new(
+        Command::new(env!("CARGO_BIN_EXE_huge"))
+            .args(["annotate", "--run"])
+            .arg(&dir)
+            .args(["--url", &url, "--name", "bot"])
+            .stdout(Stdio::null())
+            .stderr(annotator_log)
+            .spawn()
+            .unwrap(),
+    );
+    let annotator_said =
+        |dir: &Path| std::fs::read_to_string(dir.join("annotator.log")).unwrap_or_default();
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(120),
+        "20 labels",
+        || {
+            let labelling = annotator.try_wait().unwrap().is_none();
+            assert!(labelling, "the annotator gave up: {}", annotator_said(&dir));
+            dir.join("status/selector.json").exists() && counter(&dir, "selector", "labels") >= 20
+        },
+    );
+    let pid = status(&dir, "web").header.pid;
+    kill9(pid);
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(60),
+        "the web labeller's restart",
+        || {
+            let s = status(&dir, "web");
+            s.header.pid != pid && field(&s, "port") == Some(port as f64)
+        },
+    );
+    assert!(!alive(pid));
+    // The same annotator, which only retried its connection, labels on with the new process.
+    let more = counter(&dir, "selector", "labels") + 20;
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(120),
+        "20 more labels",
+        || {
+            let labelling = annotator.try_wait().unwrap().is_none();
+            assert!(labelling, "the annotator gave up: {}", annotator_said(&dir));
+            counter(&dir, "selector", "labels") >= more
+        },
+    );
+    let _ = annotator.kill();
+    let _ = annotator.wait();
+    std::thread::sleep(Duration::from_secs(1));
+    interrupt(run.id());
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
+    assert!(ok, "{out}");
+    assert!(out.contains(&format!("labelling page: {url}")), "{out}");
+    let sup = huge_runtime::SupervisorStatus::read(&huge_runtime::RunDir::at(&dir)).unwrap();
+    let web = sup.actors.iter().find(|a| a.name == "web").unwrap();
+    assert!(web.restarts >= 1, "{sup:?}");
+    // Every answer the two processes published reached the selector once.
+    assert_labels_reached_the_selector_once(&dir);
+    assert!(huge_ipc::leftover_files(&run_id(&dir)).is_empty());
+}

@@ -26,8 +26,11 @@ pub fn run_actor(role: &str, run_dir: &Path, index: usize, parent: u32) -> Resul
     let name = match role {
         "rollout" => format!("rollout-{index}"),
         "learner" | "selector" | "labeller" => role.to_owned(),
+        "web" => huge_supervisor::pipeline::WEB_LABELLER.to_owned(),
         other => {
-            bail!("unknown actor role `{other}`: expected rollout, learner, selector or labeller")
+            bail!(
+                "unknown actor role `{other}`: expected rollout, learner, selector, labeller or web"
+            )
         }
     };
     tracing::info!(actor = name, pid = std::process::id(), "started");
@@ -43,6 +46,14 @@ pub fn run_actor(role: &str, run_dir: &Path, index: usize, parent: u32) -> Resul
         "selector" => {
             let mut rt = ActorRuntime::<SelectorStatus>::start(&run, &name, parent, beat)?;
             huge_selector::process::run(&config, &mut rt)
+        }
+        "web" => {
+            huge_runtime::exit_with_parent(parent);
+            let key =
+                std::env::var(huge_supervisor::pipeline::WEB_OPERATOR_KEY_ENV).map_err(|_| {
+                    anyhow::anyhow!("the supervisor gave the web labeller no operator key")
+                })?;
+            huge_web::serve_supervised(run_dir, &name, key)
         }
         _ => {
             let mut rt = ActorRuntime::<LabellerStatus>::start(&run, &name, parent, beat)?;

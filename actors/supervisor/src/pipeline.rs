@@ -27,11 +27,17 @@ pub struct PipelineOutcome {
     pub restarts: BTreeMap<String, u32>,
 }
 
-/// The actors a config asks for, in start order.
+/// The operator key of a web labeller the supervisor starts: in its environment, the same
+/// across its restarts (a key the operator holds stays good), never written to disk.
+pub const WEB_OPERATOR_KEY_ENV: &str = "HUGE_WEB_OPERATOR_KEY";
+
+/// The actors a config asks for, in start order. `web_key`: the operator key of the web
+/// labeller (`pipeline.labels = "web"`).
 pub fn actor_specs(
     config: &RunConfig,
     run_dir: &RunDir,
     program: &Arc<ActorProgram>,
+    web_key: &str,
 ) -> Vec<ActorSpec> {
     let parent = std::process::id().to_string();
     let p = &config.pipeline;
@@ -51,14 +57,24 @@ pub fn actor_specs(
                 parent.clone(),
             ],
             restart: restart.clone(),
+            env: Vec::new(),
             name,
         };
     let mut specs = vec![
         spec("learner".into(), "learner", 0, &p.learner_restart),
         spec("selector".into(), "selector", 0, &p.selector_restart),
     ];
-    if p.labels == LabelSource::Synthetic {
-        specs.push(spec("labeller".into(), "labeller", 0, &p.labeller_restart));
+    match p.labels {
+        LabelSource::Synthetic => {
+            specs.push(spec("labeller".into(), "labeller", 0, &p.labeller_restart))
+        }
+        LabelSource::Web => {
+            let mut web = spec(WEB_LABELLER.into(), "web", 0, &p.labeller_restart);
+            web.env
+                .push((WEB_OPERATOR_KEY_ENV.into(), web_key.to_owned()));
+            specs.push(web);
+        }
+        LabelSource::People => {}
     }
     for i in 0..p.rollout_workers {
         specs.push(spec(
@@ -69,6 +85,31 @@ pub fn actor_specs(
         ));
     }
     specs
+}
+
+/// The name of the web labeller the supervisor starts (its status file, its log).
+pub const WEB_LABELLER: &str = "web";
+
+fn web_port(status: &ActorStatus) -> Option<u16> {
+    match &status.role {
+        huge_runtime::status::RoleStatus::WebLabeller(w) if w.port != 0 => Some(w.port),
+        _ => None,
+    }
+}
+
+/// Tells the operator where the page is and where the labels are (the key is theirs only:
+/// on the terminal, not in a log).
+fn announce_web_labeller(config: &RunConfig, port: u16, key: &str) {
+    let addr = std::net::SocketAddr::new(config.pipeline.web.bind.ip(), port);
+    let token = std::env::var("HUGE_LABEL_TOKEN").ok();
+    let page_token = token
+        .as_ref()
+        .map_or(String::new(), |t| format!("?token={t}"));
+    let export_token = token
+        .as_ref()
+        .map_or(String::new(), |t| format!("&token={t}"));
+    eprintln!("labelling page: http://{addr}/{page_token}");
+    eprintln!("the labels so far, for you only: http://{addr}/export.csv?key={key}{export_token}");
 }
 
 pub fn run_pipeline(
@@ -91,7 +132,9 @@ pub fn run_pipeline(
     let waiter = Waiter::new()?;
 
     let mut children = Vec::new();
-    for spec in actor_specs(config, run_dir, &program) {
+    let web_key = huge_runtime::random_key();
+    let mut web_announced = false;
+    for spec in actor_specs(config, run_dir, &program, &web_key) {
         let name = spec.name.clone();
         children
             .push(SupervisedChild::start(spec).with_context(|| format!("starting actor {name}"))?);
@@ -158,6 +201,12 @@ pub fn run_pipeline(
             }
         }
         write_supervisor_status(run_dir, &children)?;
+        if !web_announced {
+            if let Some(port) = statuses.get(WEB_LABELLER).and_then(web_port) {
+                announce_web_labeller(config, port, &web_key);
+                web_announced = true;
+            }
+        }
 
         // Metrics: each evaluation record becomes a row with the run's totals.
         let totals = Totals::of(&statuses, config);

@@ -52,10 +52,12 @@ impl ActorProgram {
 /// How to start one actor.
 #[derive(Clone, Debug)]
 pub struct ActorSpec {
-    /// Unique within the run: `rollout-0`, `learner`, `selector`, `labeller`.
+    /// Unique within the run: `rollout-0`, `learner`, `selector`, `labeller`, `web`.
     pub name: String,
     pub program: Arc<ActorProgram>,
     pub args: Vec<String>,
+    /// Set in its environment (secrets that must not be on its command line).
+    pub env: Vec<(String, String)>,
     pub restart: RestartPolicy,
     /// Where its stdout and stderr go (appended, so restarts keep the earlier log).
     pub log: PathBuf,
@@ -177,6 +179,7 @@ impl SupervisedChild {
             .program
             .command()
             .args(&self.spec.args)
+            .envs(self.spec.env.iter().map(|(k, v)| (k, v)))
             .process_group(0)
             .stdin(Stdio::null())
             .stdout(log.try_clone()?)

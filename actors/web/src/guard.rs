@@ -59,15 +59,6 @@ pub fn check_host_name(entry: &str) -> Result<String> {
     Ok(e)
 }
 
-/// 128 bits from the operating system's generator, as 32 hex digits (the operator key, an
-/// annotator's cookie).
-pub(crate) fn random_key() -> String {
-    use rand::RngCore;
-    let mut bytes = [0u8; 16];
-    rand::rngs::OsRng.fill_bytes(&mut bytes);
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
-
 /// Checks an operator key given in the options: at least 16 characters that fit in a URL.
 pub(crate) fn check_key(key: &str) -> Result<String> {
     let ok = key.len() >= 16
@@ -202,7 +193,7 @@ impl Annotators {
         if self.by_name.len() >= self.max {
             return Err(NotYours::Full);
         }
-        let fresh = random_key();
+        let fresh = huge_runtime::random_key();
         self.by_name.insert(name.to_owned(), fresh.clone());
         self.by_cookie.insert(fresh.clone(), name.to_owned());
         Ok(Some(fresh))

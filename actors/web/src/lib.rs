@@ -107,7 +107,10 @@ pub mod transport;
 pub use guard::check_host_name;
 pub use huge_labels as store;
 pub use huge_labels::{export, ExportFormat, LabelRecord, Store, StoredLabel, DB_FILE};
-pub use run::{check_bind, read_run_stats, serve, RunStats, ServeOptions};
+pub use run::{check_bind, read_run_stats, serve, serve_supervised, RunStats, ServeOptions};
+
+/// The status file's name of a web labeller attached by hand (`huge label --web`).
+pub const ATTACHED_STATUS_NAME: &str = "labeller-web";
 pub use transport::{
     IpcTransport, MemoryHandle, MemoryTransport, Renderer, Transport, TransportFactory,
 };
@@ -193,7 +196,7 @@ impl WebOptions {
             query_expiry: None,
             db_path,
             run_dir: None,
-            status_name: "labeller-web".into(),
+            status_name: ATTACHED_STATUS_NAME.into(),
             heartbeat: Duration::from_millis(500),
             png_scale: 4,
             oracle: true,
@@ -255,7 +258,7 @@ impl Labeller {
         let token = options.token.clone();
         let operator_key = match &options.operator_key {
             Some(k) => guard::check_key(k)?,
-            None => guard::random_key(),
+            None => huge_runtime::random_key(),
         };
         options.operator_key = Some(operator_key.clone());
         let server = http::Server::new(options, env, store, transport, stopper.clone(), addr)?;

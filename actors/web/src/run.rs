@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use huge_runtime::status::read_actor_status;
 use huge_runtime::RunDir;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 /// What `huge label --web` was asked.
@@ -81,32 +81,9 @@ pub fn read_run_stats(run_dir: &Path) -> RunStats {
 /// `huge label --web --run DIR`: joins the run's queries and labels topics, serves the page,
 /// prints its URL, and returns after Ctrl-C or the run's stop file.
 pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
-    check_bind(options.bind, options.token.as_deref())?;
-    if options.overlap == 0 {
-        bail!("--overlap must be at least 1");
-    }
-    if !(options.answer_time.as_secs_f64() >= 1.0) {
-        bail!("--answer-s must be at least 1 second");
-    }
     let run = RunDir::at(run_dir);
-    let config = run.read_config(&[])?;
-    let id = run.run_id()?;
-    let env = config.env.build();
-    let description = env.spec().description;
-    let mut web = WebOptions::new(run.labels_db());
-    web.bind = options.bind;
-    web.token = options.token;
-    web.overlap = options.overlap;
-    web.answer_time = options.answer_time;
-    web.allowed_hosts = options.allowed_hosts;
-    web.query_expiry = Some(Duration::from_secs_f64(config.pipeline.query_timeout_s));
-    web.run_dir = Some(PathBuf::from(run_dir));
-    web.heartbeat = Duration::from_secs_f64(config.pipeline.heartbeat_s.max(0.05));
-    web.run_id = id.as_str().to_owned();
-    let transport = IpcTransport::factory(id, web.status_name.clone());
-    let labeller = Labeller::start(web, env, transport)?;
-    let stopper = labeller.stopper();
-    ctrlc::set_handler(move || stopper.stop()).context("installing the Ctrl-C handler")?;
+    let labeller = start(&run, options, None, crate::ATTACHED_STATUS_NAME.into())?;
+    let description = labeller_description(&run)?;
     eprintln!("web labeller attached to {}", run_dir.display());
     eprintln!("task: {description}");
     eprintln!("labels are stored in {}", run.labels_db().display());
@@ -123,4 +100,65 @@ pub fn serve(run_dir: &Path, options: ServeOptions) -> Result<()> {
     labeller.join()?;
     eprintln!("web labeller detached");
     Ok(())
+}
+
+/// The web labeller a supervisor starts (`pipeline.labels = "web"`, `huge actor web`): the
+/// settings of `pipeline.web`, the token from `HUGE_LABEL_TOKEN`, the operator key from the
+/// supervisor (`operator_key`, the same across restarts; the supervisor shows it, this
+/// process's log does not). Its status file is `status/<name>.json`; it stops with the run.
+pub fn serve_supervised(run_dir: &Path, name: &str, operator_key: String) -> Result<()> {
+    let run = RunDir::at(run_dir);
+    let config = run.read_config(&[])?;
+    let web = &config.pipeline.web;
+    let options = ServeOptions {
+        bind: web.bind,
+        token: std::env::var("HUGE_LABEL_TOKEN").ok(),
+        overlap: web.overlap,
+        answer_time: Duration::from_secs_f64(web.answer_s),
+        allowed_hosts: web.allow_hosts.clone(),
+    };
+    let labeller = start(&run, options, Some(operator_key), name.to_owned())?;
+    tracing::info!(addr = %labeller.addr(), "serving the labelling page");
+    labeller.join()
+}
+
+fn labeller_description(run: &RunDir) -> Result<&'static str> {
+    Ok(run.read_config(&[])?.env.build().spec().description)
+}
+
+/// Checks the options, joins the run's topics and starts serving; Ctrl-C (and SIGTERM)
+/// stop it.
+fn start(
+    run: &RunDir,
+    options: ServeOptions,
+    operator_key: Option<String>,
+    status_name: String,
+) -> Result<Labeller> {
+    check_bind(options.bind, options.token.as_deref())?;
+    if options.overlap == 0 {
+        bail!("--overlap must be at least 1");
+    }
+    if !(options.answer_time.as_secs_f64() >= 1.0) {
+        bail!("--answer-s must be at least 1 second");
+    }
+    let config = run.read_config(&[])?;
+    let id = run.run_id()?;
+    let env = config.env.build();
+    let mut web = WebOptions::new(run.labels_db());
+    web.bind = options.bind;
+    web.token = options.token;
+    web.operator_key = operator_key;
+    web.overlap = options.overlap;
+    web.answer_time = options.answer_time;
+    web.allowed_hosts = options.allowed_hosts;
+    web.query_expiry = Some(Duration::from_secs_f64(config.pipeline.query_timeout_s));
+    web.run_dir = Some(run.path.clone());
+    web.heartbeat = Duration::from_secs_f64(config.pipeline.heartbeat_s.max(0.05));
+    web.run_id = id.as_str().to_owned();
+    web.status_name = status_name;
+    let transport = IpcTransport::factory(id, web.status_name.clone());
+    let labeller = Labeller::start(web, env, transport)?;
+    let stopper = labeller.stopper();
+    ctrlc::set_handler(move || stopper.stop()).context("installing the Ctrl-C handler")?;
+    Ok(labeller)
 }

@@ -451,6 +451,8 @@ pub const MAX_ACTION_MIXTURE: usize = 8;
 /// services have `MAX_EVENT_PORTS = 16` notifiers and listeners (shared/ipc/src/port.rs).
 /// Change them together.
 pub const MAX_ROLLOUT_WORKERS: usize = 16;
+/// Most annotators one question goes to (`pipeline.web.overlap`).
+pub const MAX_WEB_OVERLAP: usize = 16;
 
 /// Most queries asked in one label round (`labels.per_round`; shipped: 20). The query topic
 /// holds 64 unanswered queries per labeller and refuses the rest at once (mirrors
@@ -647,6 +649,36 @@ pub enum LabelSource {
     Synthetic,
     /// People: labellers attach with `huge label --run DIR` when they want.
     People,
+    /// People, on the page of a web labeller the supervisor starts (`pipeline.web`) and
+    /// restarts by `pipeline.labeller_restart`.
+    Web,
+}
+
+/// The web labeller the supervisor starts with `pipeline.labels = "web"` (as `huge label
+/// --web` takes them). Its access token, a secret, is not a config key (the config is copied
+/// into the run directory): it comes from `HUGE_LABEL_TOKEN`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WebLabellerConfig {
+    /// The address to listen on; any but loopback needs `HUGE_LABEL_TOKEN`.
+    pub bind: std::net::SocketAddr,
+    /// Annotators per question (more than 1 measures agreement).
+    pub overlap: usize,
+    /// Seconds an annotator has for each question (the page's countdown).
+    pub answer_s: f64,
+    /// Host names browsers may use besides the labeller's own addresses (behind a proxy).
+    pub allow_hosts: Vec<String>,
+}
+
+impl Default for WebLabellerConfig {
+    fn default() -> Self {
+        WebLabellerConfig {
+            bind: std::net::SocketAddr::from(([127, 0, 0, 1], 8080)),
+            overlap: 1,
+            answer_s: 30.0,
+            allow_hosts: Vec::new(),
+        }
+    }
 }
 
 /// When a dead or hung actor is started again.
@@ -706,7 +738,9 @@ pub struct PipelineConfig {
     pub rollout_restart: RestartPolicy,
     pub learner_restart: RestartPolicy,
     pub selector_restart: RestartPolicy,
+    /// The synthetic labeller's, or the web labeller's with `labels = "web"`.
     pub labeller_restart: RestartPolicy,
+    pub web: WebLabellerConfig,
 }
 
 impl Default for PipelineConfig {
@@ -725,6 +759,7 @@ impl Default for PipelineConfig {
             learner_restart: RestartPolicy::default(),
             selector_restart: RestartPolicy::default(),
             labeller_restart: RestartPolicy::default(),
+            web: WebLabellerConfig::default(),
         }
     }
 }

@@ -590,6 +590,13 @@ impl RunConfig {
             p.checkpoint_every_s,
             Low::Above(0.0),
         )?;
+        count(
+            "pipeline.web.overlap",
+            p.web.overlap,
+            1,
+            Some((MAX_WEB_OVERLAP, "annotators per question")),
+        )?;
+        seconds("pipeline.web.answer_s", p.web.answer_s, Low::AtLeast(1.0))?;
         for (key, r) in [
             ("pipeline.rollout_restart", &p.rollout_restart),
             ("pipeline.learner_restart", &p.learner_restart),

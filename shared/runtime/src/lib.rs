@@ -28,6 +28,15 @@ pub mod status;
 
 pub use actor::{exit_with_parent, ActorRuntime};
 pub use run_dir::RunDir;
+
+/// 128 bits from the operating system's generator, as 32 hex digits: a secret that fits in a
+/// URL (a web labeller's operator key, an annotator's cookie).
+pub fn random_key() -> String {
+    use rand::RngCore;
+    let mut bytes = [0u8; 16];
+    rand::rngs::OsRng.fill_bytes(&mut bytes);
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
 pub use seeds::{role_seed, SeedRole};
 pub use status::{
     ActorStatus, LabellerStatus, LearnerStatus, RoleStatus, RolloutStatus, SelectorStatus,
