@@ -82,6 +82,30 @@ fn a_ppo_run_without_lockstep_is_refused_before_anything_is_written() {
 }
 
 #[test]
+fn a_supervised_web_labeller_on_a_public_address_without_a_token_is_refused_before_anything_is_written(
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let config = paper_config();
+    let (code, stderr) = huge(
+        &[
+            "run",
+            config.to_str().unwrap(),
+            "--set",
+            "pipeline.labels=\"web\"",
+            "--set",
+            "pipeline.web.bind=\"0.0.0.0:8080\"",
+        ],
+        dir.path(),
+    );
+    assert_ne!(code, 0, "{stderr}");
+    assert!(
+        stderr.contains("pipeline.web.bind") && stderr.contains("token"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("runs").exists(), "nothing may be written");
+}
+
+#[test]
 fn an_unknown_key_in_a_config_file_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(paper_config())

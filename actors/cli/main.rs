@@ -556,6 +556,11 @@ fn real_main() -> Result<()> {
                      --lockstep"
                 );
             }
+            if config.pipeline.labels == huge_config::LabelSource::Web && !lockstep {
+                let token = std::env::var("HUGE_LABEL_TOKEN").ok();
+                huge_web::check_bind(config.pipeline.web.bind, token.as_deref())
+                    .context("pipeline.web.bind")?;
+            }
             if let Some(demos) = &config.run.demos {
                 if !demos.is_file() {
                     bail!(
