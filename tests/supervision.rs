@@ -360,6 +360,9 @@ const STORM_POLICIES: &[&str] = &[
     "pipeline.selector_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
     "pipeline.labeller_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
     "pipeline.hung_after_s=2",
+    // The storm is 15 s of a run of half a minute: at the shipped 30 s every killed learner
+    // would start from nothing. Scaled with the run, it loses at most 2 s of updates.
+    "pipeline.checkpoint_every_s=2",
 ];
 
 /// The actors a storm picks from, in an order that visits each often (a fixed pseudo-random
@@ -479,7 +482,43 @@ fn a_storm_of_twenty_kills_and_stops_leaves_the_run_paced_and_labelled_to_its_bu
         "{labels} labels in {episodes} episodes under the storm, {quiet_labels} in \
          {quiet_episodes} without it"
     );
+    // The target: reached under the storm too (within the budget) when reached without it.
+    let solved = |d: &Path| summary(d)["solved"].clone();
+    let (storm_solved, quiet_solved) = (solved(&dir), solved(&quiet));
+    eprintln!("solved under the storm: {storm_solved}; without: {quiet_solved}");
+    assert!(
+        quiet_solved.is_null() || storm_solved.is_object(),
+        "solved without the storm ({quiet_solved}), not with it"
+    );
+    // Every label the selector trainer counted is in the database, none stored twice; the
+    // answers it missed while dead it read back from there at its restart.
+    let stored = huge_web::Store::open(&dir.join("labels.sqlite"))
+        .unwrap()
+        .all()
+        .unwrap();
+    let mut ids: Vec<u64> = stored.iter().map(|r| r.query_id).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids.len(), stored.len(), "a query was stored twice");
+    let answered = stored.iter().filter(|r| r.answer != "timed_out").count() as u64;
+    let (received, recovered) = (
+        counter(&dir, "selector", "labels"),
+        counter(&dir, "selector", "recovered_labels"),
+    );
+    eprintln!(
+        "storm labels: {answered} stored, {received} received by the selector trainer, \
+         {recovered} read back by its last incarnation"
+    );
+    assert!(
+        received <= answered,
+        "the selector counted {received} labels, the database holds {answered}"
+    );
     assert_each_evaluation_point_once(&dir);
+    assert!(
+        huge_ipc::leftover_files(&run_id(&dir)).is_empty(),
+        "{:?}",
+        huge_ipc::leftover_files(&run_id(&dir))
+    );
 }
 
 fn signal(pid: u32, signal: i32) {

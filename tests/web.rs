@@ -91,7 +91,8 @@ fn assert_labels_reached_the_selector_once(dir: &Path) -> Vec<huge_web::StoredLa
     assert_eq!(
         counter(dir, "selector", "labels"),
         answered,
-        "the selector's labels differ from the database's published answers"
+        "the selector's labels differ from the database's published answers: {:?}",
+        status(dir, "selector")
     );
     assert_eq!(counter(dir, "selector", "unknown_labels"), 0);
     rows
@@ -545,7 +546,22 @@ fn a_supervised_web_labeller_killed_mid_run_comes_back_on_its_address_and_labell
     let sup = huge_runtime::SupervisorStatus::read(&huge_runtime::RunDir::at(&dir)).unwrap();
     let web = sup.actors.iter().find(|a| a.name == "web").unwrap();
     assert!(web.restarts >= 1, "{sup:?}");
-    // Every answer the two processes published reached the selector once.
-    assert_labels_reached_the_selector_once(&dir);
+    // Every answer the two processes published reached the selector (the killed one's last
+    // messages too: found in the database when their queries expired), and it counted none
+    // that is not stored.
+    let rows = label_rows(&dir);
+    let answered = |published_only: bool| {
+        rows.iter()
+            .filter(|r| r.answer != "timed_out" && (r.published || !published_only))
+            .count() as u64
+    };
+    let received = counter(&dir, "selector", "labels");
+    assert!(
+        answered(true) <= received && received <= answered(false),
+        "the selector counted {received} answers; the database holds {} published, {} in all",
+        answered(true),
+        answered(false)
+    );
+    assert_eq!(counter(&dir, "selector", "unknown_labels"), 0);
     assert!(huge_ipc::leftover_files(&run_id(&dir)).is_empty());
 }

@@ -17,7 +17,7 @@ pub mod process;
 
 use anyhow::Result;
 use huge_config::{QueryStrategy, RunConfig};
-use huge_labels::StoredComparison;
+use huge_labels::{StoredAnswer, StoredComparison};
 use huge_learn::net::NetConfig;
 use huge_learn::selector::{
     Comparison, GoalSelector, RoundStats, SelectorSettings, SelectorTrainer,
@@ -214,14 +214,31 @@ impl SelectorActor {
             }
             return;
         }
-        match label.answer {
+        self.count(label.answer);
+        if label.stored_row == 0 || label.stored_row > self.stored_up_to {
+            self.train_on(label);
+        }
+    }
+
+    /// An answer to a pending query found in the label database, its message never having
+    /// come (its labeller stored it and died before sending it): counted and trained on as
+    /// if it had arrived. Call it before the query is counted as timed out.
+    pub fn on_stored_answer(&mut self, stored: &StoredAnswer) {
+        if self.pending.remove(&stored.query_id).is_none() {
+            return;
+        }
+        self.count(stored.answer);
+        if let Some(c) = &stored.comparison {
+            self.add_comparison(&c.goal, &c.left, &c.right, c.left_closer);
+        }
+    }
+
+    fn count(&mut self, answer: Answer) {
+        match answer {
             Answer::Left => self.counts.left += 1,
             Answer::Right => self.counts.right += 1,
             Answer::DontKnow => self.counts.dont_know += 1,
             Answer::TimedOut => self.counts.timed_out += 1,
-        }
-        if label.stored_row == 0 || label.stored_row > self.stored_up_to {
-            self.train_on(label);
         }
     }
 
@@ -499,6 +516,24 @@ mod tests {
             (restarted.comparisons(), restarted.counts.unknown_query),
             (2, 1)
         );
+    }
+
+    #[test]
+    fn an_answer_stored_whose_message_never_came_counts_and_trains_before_its_query_times_out() {
+        let mut a = actor(0);
+        let q = a.make_queries(1).remove(0);
+        let found = StoredAnswer {
+            query_id: q.id,
+            answer: Answer::Left,
+            comparison: Some(stored(q.id, 5)),
+        };
+        a.on_stored_answer(&found);
+        a.on_timeout(q.id);
+        assert_eq!((a.counts.answered(), a.counts.timed_out), (1, 0));
+        assert_eq!(a.comparisons(), 1);
+        // Found once more (or for a query not pending): nothing twice.
+        a.on_stored_answer(&found);
+        assert_eq!((a.counts.answered(), a.comparisons()), (1, 1));
     }
 
     #[test]

@@ -187,6 +187,13 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
         // The round ends when every query is answered or the rest expired.
         if let Some((asked_at, ids)) = &round {
             if ids.is_empty() || asked_at.elapsed() >= timeout {
+                // An answer stored by a labeller that died before sending it is an answer.
+                if !ids.is_empty() && db.exists() {
+                    let store = huge_labels::Store::open(&db)?;
+                    for stored in store.answers_to(run_dir.run_id()?.as_str(), ids)? {
+                        selector.on_stored_answer(&stored);
+                    }
+                }
                 for id in ids.clone() {
                     selector.on_timeout(id);
                 }

@@ -341,6 +341,61 @@ impl Store {
         }
     }
 
+    /// The first stored answer of run `run_id` to each of `query_ids` that has one: what a
+    /// trainer looks up for the queries whose answer never arrived (a labeller that stored
+    /// an answer and died before it was sent). A row that does not decode is skipped.
+    pub fn answers_to(&self, run_id: &str, query_ids: &[u64]) -> Result<Vec<StoredAnswer>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT id, query_id, answer, goal, left_state, right_state FROM labels
+             WHERE run_id = ?1 AND query_id = ?2 ORDER BY id LIMIT 1",
+        )?;
+        let mut out = Vec::new();
+        for &query_id in query_ids {
+            let row = stmt
+                .query_row(params![run_id, query_id as i64], |r| {
+                    Ok((
+                        r.get::<_, i64>(0)?,
+                        r.get::<_, Value>(1)?,
+                        r.get::<_, Value>(2)?,
+                        r.get::<_, Value>(3)?,
+                        r.get::<_, Value>(4)?,
+                        r.get::<_, Value>(5)?,
+                    ))
+                })
+                .optional()
+                .context("reading the labels")?;
+            let Some((id, qid, answer, goal, left, right)) = row else {
+                continue;
+            };
+            let word = match &answer {
+                Value::Text(a) => parse_answer(a),
+                _ => None,
+            };
+            let Some(word) = word else {
+                self.skip(id, &format!("its answer is {answer:?}"));
+                continue;
+            };
+            let comparison = match word {
+                Answer::Left | Answer::Right => {
+                    match decode_comparison(id, qid, answer, goal, left, right, None) {
+                        Ok(c) => Some(c),
+                        Err(why) => {
+                            self.skip(id, &why);
+                            continue;
+                        }
+                    }
+                }
+                Answer::DontKnow | Answer::TimedOut => None,
+            };
+            out.push(StoredAnswer {
+                query_id,
+                answer: word,
+                comparison,
+            });
+        }
+        Ok(out)
+    }
+
     /// The row with id `id`, for tests and tools.
     pub fn get(&self, id: i64) -> Result<Option<StoredLabel>> {
         Ok(self
@@ -445,6 +500,14 @@ pub struct StoredComparison {
     pub left: Vec<f32>,
     pub right: Vec<f32>,
     pub left_closer: bool,
+}
+
+/// A stored answer to one query ([`Store::answers_to`]); a preference has its comparison.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredAnswer {
+    pub query_id: u64,
+    pub answer: Answer,
+    pub comparison: Option<StoredComparison>,
 }
 
 /// A row as read back (the states stay JSON text, as stored).
@@ -641,6 +704,27 @@ mod tests {
             3,
             "a timeout is not an answer"
         );
+    }
+
+    #[test]
+    fn the_first_stored_answer_to_each_asked_query_of_the_run_is_found_published_or_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join(DB_FILE)).unwrap();
+        store.insert(&record(1, Answer::Left, false)).unwrap();
+        store.insert(&record(1, Answer::Right, true)).unwrap();
+        store.insert(&record(2, Answer::DontKnow, true)).unwrap();
+        let mut other_run = record(3, Answer::Left, true);
+        other_run.run_id = "run-b".into();
+        store.insert(&other_run).unwrap();
+        let found = store.answers_to("run-a", &[1, 2, 3, 4]).unwrap();
+        let answers: Vec<(u64, Answer)> = found.iter().map(|a| (a.query_id, a.answer)).collect();
+        assert_eq!(answers, [(1, Answer::Left), (2, Answer::DontKnow)]);
+        let c = found[0]
+            .comparison
+            .as_ref()
+            .expect("a preference has its comparison");
+        assert_eq!((c.left.as_slice(), c.left_closer), (&[0.1, 0.2][..], true));
+        assert!(found[1].comparison.is_none());
     }
 
     #[test]
