@@ -34,7 +34,7 @@ fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behi
         .run
         .success_threshold;
     assert!(
-        r.recorded.robust_success >= threshold as f64,
+        huge_rollout::process::reaches_threshold(r.recorded.robust_success, threshold),
         "saved on a robust success below the threshold: {r:?}"
     );
     assert_eq!(
