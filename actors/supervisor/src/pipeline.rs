@@ -27,6 +27,9 @@ pub struct PipelineOutcome {
     pub restarts: BTreeMap<String, u32>,
 }
 
+/// The name of the web labeller the supervisor starts (its status file, its log).
+pub const WEB_LABELLER: &str = "web";
+
 /// The operator key of a web labeller the supervisor starts: in its environment, the same
 /// across its restarts (a key the operator holds stays good), never written to disk.
 pub const WEB_OPERATOR_KEY_ENV: &str = "HUGE_WEB_OPERATOR_KEY";
@@ -87,9 +90,6 @@ pub fn actor_specs(
     specs
 }
 
-/// The name of the web labeller the supervisor starts (its status file, its log).
-pub const WEB_LABELLER: &str = "web";
-
 fn web_port(status: &ActorStatus) -> Option<u16> {
     match &status.role {
         huge_runtime::status::RoleStatus::WebLabeller(w) if w.port != 0 => Some(w.port),
@@ -133,7 +133,8 @@ pub fn run_pipeline(
 
     let mut children = Vec::new();
     let web_key = huge_runtime::random_key();
-    let mut web_announced = false;
+    // The web labeller's port as last announced (a restart on port 0 gets another).
+    let mut web_announced: Option<u16> = None;
     for spec in actor_specs(config, run_dir, &program, &web_key) {
         let name = spec.name.clone();
         children
@@ -201,11 +202,10 @@ pub fn run_pipeline(
             }
         }
         write_supervisor_status(run_dir, &children)?;
-        if !web_announced {
-            if let Some(port) = statuses.get(WEB_LABELLER).and_then(web_port) {
-                announce_web_labeller(config, port, &web_key);
-                web_announced = true;
-            }
+        let web_now = statuses.get(WEB_LABELLER).and_then(web_port);
+        if web_now.is_some() && web_now != web_announced {
+            announce_web_labeller(config, web_now.unwrap_or_default(), &web_key);
+            web_announced = web_now;
         }
 
         // Metrics: each evaluation record becomes a row with the run's totals.
