@@ -26,6 +26,7 @@ use huge_config::{Algorithm, RandomActions, RunConfig, Schedule};
 use huge_envs::{Action, Env, EnvSpec};
 use huge_learn::net::NetConfig;
 use huge_learn::policy::{argmax, sample_softmax_t, ActionKind, Policy};
+use huge_learn::recent::draw_recent_state;
 use huge_learn::selector::GoalSelector;
 use huge_learn::weights::load_flat;
 use huge_protocol::{EpisodeKind, Model, Trajectory, WeightSnapshot};
@@ -541,12 +542,7 @@ impl RolloutWorker {
         }
         let last = self.settings.rollout.candidate_last_steps;
         (0..n)
-            .map(|_| {
-                let t = &self.recent[self.rng.gen_range(0..self.recent.len())];
-                let states = t.len() + 1;
-                t.state(self.rng.gen_range(states.saturating_sub(last)..states))
-                    .to_vec()
-            })
+            .map(|_| draw_recent_state(&self.recent, last, &mut self.rng).to_vec())
             .collect()
     }
 
@@ -585,11 +581,11 @@ impl RolloutWorker {
         self.candidates.clear();
         let obs_dim = self.spec.obs_dim;
         for _ in 0..r.goal_candidates {
-            let t = &self.recent[self.rng.gen_range(0..self.recent.len())];
-            let states = t.len() + 1;
-            let first = states.saturating_sub(r.candidate_last_steps);
-            let i = self.rng.gen_range(first..states);
-            self.candidates.extend_from_slice(t.state(i));
+            self.candidates.extend_from_slice(draw_recent_state(
+                &self.recent,
+                r.candidate_last_steps,
+                &mut self.rng,
+            ));
         }
         let chosen = match (&mut self.selector, self.settings.algorithm) {
             (Some(selector), Algorithm::Huge) => {

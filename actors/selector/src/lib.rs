@@ -19,6 +19,7 @@ use anyhow::Result;
 use huge_config::{QueryStrategy, RunConfig};
 use huge_labels::{StoredAnswer, StoredComparison};
 use huge_learn::net::NetConfig;
+use huge_learn::recent::draw_recent_state;
 use huge_learn::selector::{
     Comparison, GoalSelector, RoundStats, SelectorSettings, SelectorTrainer,
 };
@@ -192,12 +193,7 @@ impl SelectorActor {
     }
 
     fn draw_state(&mut self) -> Vec<f32> {
-        let t = &self.recent[self.rng.gen_range(0..self.recent.len())];
-        let states = t.len() + 1;
-        let i = self
-            .rng
-            .gen_range(states.saturating_sub(self.from_last_steps)..states);
-        t.state(i).to_vec()
+        draw_recent_state(&self.recent, self.from_last_steps, &mut self.rng).to_vec()
     }
 
     /// Records an answer; a preference becomes a training comparison. Each query is answered

@@ -28,12 +28,13 @@ use huge_learn::ddl::DistanceModel;
 use huge_learn::net::NetConfig;
 use huge_learn::policy::ActionKind;
 use huge_learn::ppo::Ppo;
+use huge_learn::recent::draw_recent_state;
 use huge_learn::selector::GoalSelector;
 use huge_protocol::{EpisodeKind, Trajectory};
 use huge_rollout::RolloutWorker;
 use huge_runtime::{role_seed, RunDir, SeedRole};
 use huge_selector::SelectorActor;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -350,12 +351,9 @@ impl Ddl {
         if self.recent.is_empty() {
             return;
         }
-        let draw = |rng: &mut ChaCha8Rng| {
-            let t = &self.recent[rng.gen_range(0..self.recent.len())];
-            let first = (t.len() + 1).saturating_sub(self.candidate_last_steps);
-            t.state(rng.gen_range(first..=t.len())).to_vec()
-        };
-        let candidates: Vec<Vec<f32>> = (0..=comparisons).map(|_| draw(rng)).collect();
+        let candidates: Vec<Vec<f32>> = (0..=comparisons)
+            .map(|_| draw_recent_state(&self.recent, self.candidate_last_steps, rng).to_vec())
+            .collect();
         let champion = &candidates[self.labeller.pick_closest(&candidates, &self.task_goal)];
         self.labels += comparisons as u64;
         self.commanded

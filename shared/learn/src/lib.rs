@@ -9,6 +9,7 @@
 //! - [`ppo`]: PPO, the model-free baseline (actor-critic, GAE, clipped surrogate).
 //! - [`weights`]: flat f32 snapshots (what travels between actors) and safetensors checkpoints.
 //! - [`replay_file`]: the replay buffer on disk, for a restarted learner.
+//! - [`recent`]: states drawn from the recent trajectories (frontier candidates, queries).
 //! - [`durable`]: files written crash-consistently (fsync, the previous one kept).
 //!
 //! Everything here runs on the CPU by default; [`device`] picks a GPU when one is linked in.
@@ -20,6 +21,7 @@ pub mod gcsl;
 pub mod net;
 pub mod policy;
 pub mod ppo;
+pub mod recent;
 pub mod replay_file;
 pub mod selector;
 pub mod weights;
