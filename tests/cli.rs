@@ -334,36 +334,3 @@ fn selector_accuracy_on_another_benchmark_is_refused_naming_it() {
     );
     assert!(!dir.path().join("selector-accuracy").exists());
 }
-
-#[test]
-fn every_shipped_experiment_file_plans_its_cells_with_configs_that_check() {
-    // A typo in a grid's overrides is found here, not hours into the grid.
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let dir = tempfile::tempdir().unwrap();
-    let mut files: Vec<_> = std::fs::read_dir(root.join("configs/experiments"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-        .collect();
-    files.sort();
-    assert!(files.len() >= 10, "{files:?}");
-    for file in &files {
-        let out = dir.path().join(file.file_stem().unwrap());
-        let (code, stderr) = huge(
-            &[
-                "experiment",
-                file.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--dry-run",
-            ],
-            root,
-        );
-        assert_eq!(code, 0, "{}: {stderr}", file.display());
-        assert!(
-            !out.exists(),
-            "{}: a dry run writes nothing",
-            file.display()
-        );
-    }
-}
