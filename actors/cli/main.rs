@@ -320,12 +320,13 @@ fn real_main() -> Result<()> {
                 },
             )?;
             eprintln!(
-                "scripted annotator: {} answers ({} left, {} right, {} don't know), {} refused",
+                "scripted annotator: {} answers ({} left, {} right, {} don't know), {} refused, {} unsent",
                 counts.answers(),
                 counts.left,
                 counts.right,
                 counts.dont_know,
-                counts.refused
+                counts.refused,
+                counts.unsent
             );
             Ok(())
         }

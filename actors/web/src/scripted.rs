@@ -30,6 +30,8 @@ pub struct ScriptedCounts {
     pub dont_know: u64,
     /// Answers the labeller refused (a 4xx: the lease ran out, the question expired).
     pub refused: u64,
+    /// Answers that found no labeller to take them (it went away between question and answer).
+    pub unsent: u64,
 }
 
 impl ScriptedCounts {
@@ -163,9 +165,14 @@ pub fn annotate(run_dir: &Path, options: &ScriptedOptions) -> Result<ScriptedCou
         // The labeller closes connections idle for a few seconds; one that closed just as the
         // answer went out is tried once more (a second answer, if the first was stored, is
         // refused, not stored twice).
-        let response = post()
-            .or_else(|_| post())
-            .with_context(|| format!("POST /api/answer to {base}"))?;
+        // A labeller gone between question and answer (killed, restarting) loses this answer;
+        // asking again waits for it, or gives up after `UNREACHABLE_FOR`.
+        let Ok(response) = post().or_else(|_| post()) else {
+            counts.unsent += 1;
+            std::thread::sleep(IDLE_WAIT);
+            continue;
+        };
+        last_contact = Instant::now();
         match response.status().as_u16() {
             200 => match answer {
                 "left" => counts.left += 1,

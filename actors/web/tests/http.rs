@@ -968,6 +968,44 @@ fn the_scripted_annotator_answers_with_the_cookie_it_was_given() {
     assert!(err.to_string().contains("taken"), "{err:#}");
 }
 
+#[test]
+fn the_scripted_annotator_outlives_a_labeller_that_vanishes_between_question_and_answer() {
+    let run = tempfile::tempdir().unwrap();
+    run_dir_for_annotate(run.path());
+    // A labeller that hands out one question, closes its port before the answer comes, and
+    // whose run then stops.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    let stop_file = run.path().join("control/stop");
+    let labeller = std::thread::spawn(move || {
+        let (mut stream, _) = listener.accept().unwrap();
+        let mut request = [0u8; 4096];
+        let _ = stream.read(&mut request).unwrap();
+        let body = json!({"query_id": 7, "goal": [0.5, 0.5],
+            "left_state": [0.4, 0.4], "right_state": [-0.5, -0.5]})
+        .to_string();
+        let reply = format!(
+            "HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\
+             Connection: close\r\n\r\n{body}",
+            body.len()
+        );
+        stream.write_all(reply.as_bytes()).unwrap();
+        drop(stream);
+        drop(listener);
+        std::thread::sleep(Duration::from_secs(1));
+        std::fs::write(stop_file, "").unwrap();
+    });
+    let options = huge_web::scripted::ScriptedOptions {
+        url: format!("http://{addr}/"),
+        token: None,
+        annotator: "bot".into(),
+        max_labels: None,
+    };
+    let counts = huge_web::scripted::annotate(run.path(), &options).unwrap();
+    labeller.join().unwrap();
+    assert_eq!((counts.answers(), counts.unsent), (0, 1), "{counts:?}");
+}
+
 /// Waits until the server closes `stream` (EOF, a reset, or a response it sends before closing);
 /// returns how long that took, or None if it stayed open for `patience`. `feed` is written
 /// every 100 ms meanwhile (a client trickling its request).
