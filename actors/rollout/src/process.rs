@@ -80,6 +80,18 @@ pub fn reaches_threshold(success: f64, threshold: f32) -> bool {
     success as f32 >= threshold
 }
 
+/// The learner's version a worker waits for before its next episode, when the run's workers
+/// have finished `run_episodes` episodes: the updates owed for all but the last
+/// `lag_episodes` of each worker's.
+pub fn updates_to_wait_for(
+    schedule: &Schedule,
+    run_episodes: u64,
+    workers: u64,
+    lag_episodes: u64,
+) -> u64 {
+    schedule.updates_owed(run_episodes.saturating_sub(workers * lag_episodes))
+}
+
 fn finite(v: f32) -> Option<f64> {
     v.is_finite().then_some(v as f64)
 }
@@ -111,6 +123,7 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
     let mut stall: Option<(Instant, u64)> = None;
     // Episodes whose updates the learner is taken to owe (reset when it is forgiven).
     let mut paced_from = 0u64;
+    let lag_episodes = config.pipeline.policy_lag_episodes;
     // Returns which of the policy and the selector sent new weights.
     let load_latest = |worker: &mut RolloutWorker| -> Result<(bool, bool)> {
         let mut got = (false, false);
@@ -143,6 +156,34 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
     rt.status.waiting_for_weights = false;
     while !rt.should_stop() {
         load_latest(&mut worker)?;
+        // Bounded ratio: wait while the learner owes more than `policy_lag_episodes` episodes
+        // of updates. The evaluation waits too: it scores the policy the schedule says.
+        let version = worker.versions().0;
+        let run_episodes = worker.episodes.saturating_sub(paced_from) * workers;
+        let owed = updates_to_wait_for(&schedule, run_episodes, workers, lag_episodes);
+        if version < owed {
+            rt.status.waiting_for_learner = owed - version;
+            // A learner that makes no progress at all while we wait has lost the episodes
+            // it owes us (it restarted: what was sent to the dead one is gone, and its
+            // replay buffer starts where it was saved). Forgive the debt and go on with an
+            // episode rather than wait for ever.
+            let stalled = stall.get_or_insert((Instant::now(), version));
+            if stalled.1 != version {
+                *stalled = (Instant::now(), version);
+            }
+            if stalled.0.elapsed() < LEARNER_STALL {
+                waiter.wait(&[&policy as &dyn WakeSource], rt.until_next_beat())?;
+                rt.beat()?;
+                continue;
+            }
+            // Start over from the learner's version, with the slack a run starts with.
+            paced_from = worker.episodes.saturating_sub(
+                version / schedule.updates_per_episode.max(1) / workers + schedule.random_episodes,
+            );
+            rt.status.learner_resyncs += 1;
+        }
+        rt.status.waiting_for_learner = 0;
+        stall = None;
         if let Some(evals) = &evals {
             if clock.due(&schedule, worker.episodes) {
                 let Evaluation { paper, robust, .. } =
@@ -174,33 +215,6 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
                 );
             }
         }
-        // Bounded ratio: wait while the learner is more than one episode behind the schedule.
-        let version = worker.versions().0;
-        let run_episodes = worker.episodes.saturating_sub(paced_from) * workers;
-        let owed = schedule.updates_owed(run_episodes.saturating_sub(workers));
-        if version < owed {
-            rt.status.waiting_for_learner = owed - version;
-            // A learner that makes no progress at all while we wait has lost the episodes
-            // it owes us (it restarted: what was sent to the dead one is gone, and its
-            // replay buffer starts where it was saved). Forgive the debt and go on with an
-            // episode rather than wait for ever.
-            let stalled = stall.get_or_insert((Instant::now(), version));
-            if stalled.1 != version {
-                *stalled = (Instant::now(), version);
-            }
-            if stalled.0.elapsed() < LEARNER_STALL {
-                waiter.wait(&[&policy as &dyn WakeSource], rt.until_next_beat())?;
-                rt.beat()?;
-                continue;
-            }
-            // Start over from the learner's version, with the slack a run starts with.
-            paced_from = worker.episodes.saturating_sub(
-                version / schedule.updates_per_episode.max(1) / workers + schedule.random_episodes,
-            );
-            rt.status.learner_resyncs += 1;
-        }
-        rt.status.waiting_for_learner = 0;
-        stall = None;
         let t = worker.explore_episode();
         // A consumer with a full queue makes this wait: the heartbeat goes on meanwhile.
         trajectories.publish_with_heartbeat(&t, &mut || rt.beat_while_blocked())?;
@@ -226,7 +240,33 @@ pub fn run(config: &RunConfig, index: u32, rt: &mut ActorRuntime<RolloutStatus>)
 
 #[cfg(test)]
 mod tests {
-    use super::reaches_threshold;
+    use super::{reaches_threshold, updates_to_wait_for};
+    use huge_config::Schedule;
+
+    #[test]
+    fn with_no_policy_lag_an_episode_waits_for_every_update_owed_before_it() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/four_rooms.toml");
+        let config = huge_config::RunConfig::load(&path, &[]).unwrap();
+        let schedule = Schedule::of(&config);
+        let random = schedule.random_episodes;
+        // Random episodes owe nothing: the first explore episode starts at once.
+        assert_eq!(updates_to_wait_for(&schedule, random, 1, 0), 0);
+        for done in random + 1..random + 30 {
+            let all = schedule.updates_owed(done);
+            assert!(all > 0);
+            assert_eq!(updates_to_wait_for(&schedule, done, 1, 0), all);
+            // Lag 1: all but the last episode's; with 2 workers, all but the last 2 episodes.
+            assert_eq!(
+                updates_to_wait_for(&schedule, done, 1, 1),
+                schedule.updates_owed(done - 1)
+            );
+            assert_eq!(
+                updates_to_wait_for(&schedule, done, 2, 1),
+                schedule.updates_owed(done - 2)
+            );
+        }
+    }
 
     #[test]
     fn a_success_equal_to_the_threshold_reaches_it_as_the_metrics_rows_count_it() {

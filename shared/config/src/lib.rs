@@ -499,6 +499,8 @@ pub const MAX_STEPS_PER_ROUND: usize = 100_000;
 /// Most updates between two policy snapshots (`pipeline.snapshot_every_updates`; shipped: 100).
 /// The learner's heartbeat waits for a whole chunk: a long one would count it as hung.
 pub const MAX_SNAPSHOT_EVERY_UPDATES: u64 = 10_000;
+/// Most episodes a rollout worker may act ahead of the learner's schedule.
+pub const MAX_POLICY_LAG_EPISODES: u64 = 100;
 
 /// Largest learning rate (`learner.learning_rate`, `selector.learning_rate`; shipped: 1e-3).
 pub const MAX_LEARNING_RATE: f64 = 1.0;
@@ -721,6 +723,11 @@ pub struct PipelineConfig {
     pub labels: LabelSource,
     /// The learner publishes a policy snapshot every this many updates.
     pub snapshot_every_updates: u64,
+    /// A rollout worker starts an episode only once the learner has done the updates the
+    /// schedule owes for all but this many of the episodes before it. 0: every episode is
+    /// acted by the policy trained on all earlier ones, as in lockstep; 1: the rollout worker
+    /// runs an episode while the learner trains on the last one.
+    pub policy_lag_episodes: u64,
     /// A query not answered within this time expires; training goes on without it.
     pub query_timeout_s: f64,
     /// Actors write a heartbeat this often; one silent for `hung_after_s` counts as hung.
@@ -749,6 +756,7 @@ impl Default for PipelineConfig {
             rollout_workers: 1,
             labels: LabelSource::Synthetic,
             snapshot_every_updates: 100,
+            policy_lag_episodes: 1,
             query_timeout_s: 30.0,
             heartbeat_s: 0.5,
             hung_after_s: 10.0,

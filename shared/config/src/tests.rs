@@ -74,6 +74,10 @@ fn a_bad_pipeline_setting_is_refused_naming_the_key() {
         ("pipeline.hung_after_s=0.1", "pipeline.hung_after_s"),
         ("pipeline.stalled_after_s=0.5", "pipeline.stalled_after_s"),
         (
+            "pipeline.policy_lag_episodes=101",
+            "pipeline.policy_lag_episodes",
+        ),
+        (
             "pipeline.checkpoint_every_s=-1",
             "pipeline.checkpoint_every_s",
         ),

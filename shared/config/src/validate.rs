@@ -549,6 +549,15 @@ impl RunConfig {
                 "the learner beats only between snapshots",
             )),
         )?;
+        count(
+            "pipeline.policy_lag_episodes",
+            p.policy_lag_episodes,
+            0,
+            Some((
+                MAX_POLICY_LAG_EPISODES,
+                "episodes of updates the learner may owe",
+            )),
+        )?;
         seconds(
             "pipeline.query_timeout_s",
             p.query_timeout_s,

@@ -158,6 +158,10 @@ fn keys() -> Vec<(&'static str, Bounds)> {
             "pipeline.snapshot_every_updates",
             int(1, MAX_SNAPSHOT_EVERY_UPDATES as i64),
         ),
+        (
+            "pipeline.policy_lag_episodes",
+            int(0, MAX_POLICY_LAG_EPISODES as i64),
+        ),
         ("pipeline.query_timeout_s", above(0.0, WEEK)),
         (
             "pipeline.heartbeat_s",
