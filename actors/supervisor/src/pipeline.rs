@@ -102,14 +102,15 @@ fn web_port(status: &ActorStatus) -> Option<u16> {
 fn announce_web_labeller(config: &RunConfig, port: u16, key: &str) {
     let addr = std::net::SocketAddr::new(config.pipeline.web.bind.ip(), port);
     let token = std::env::var("HUGE_LABEL_TOKEN").ok();
-    let page_token = token
-        .as_ref()
-        .map_or(String::new(), |t| format!("?token={t}"));
-    let export_token = token
-        .as_ref()
-        .map_or(String::new(), |t| format!("&token={t}"));
-    eprintln!("labelling page: http://{addr}/{page_token}");
-    eprintln!("the labels so far, for you only: http://{addr}/export.csv?key={key}{export_token}");
+    let csv = huge_web::ExportFormat::Csv;
+    eprintln!(
+        "labelling page: {}",
+        huge_web::page_url(addr, None, token.as_deref())
+    );
+    eprintln!(
+        "the labels so far, for you only: {}",
+        huge_web::export_url(addr, csv, key, token.as_deref())
+    );
 }
 
 pub fn run_pipeline(

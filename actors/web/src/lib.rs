@@ -229,6 +229,38 @@ pub struct Labeller {
     thread: Option<JoinHandle<Result<()>>>,
 }
 
+/// The labelling page of a labeller on `addr`, for `annotator`, with the token if one is set.
+pub fn page_url(addr: SocketAddr, annotator: Option<&str>, token: Option<&str>) -> String {
+    let mut params = Vec::new();
+    if let Some(a) = annotator {
+        params.push(format!("annotator={}", http::url_encode(a)));
+    }
+    if let Some(t) = token {
+        params.push(format!("token={t}"));
+    }
+    let query = if params.is_empty() {
+        String::new()
+    } else {
+        format!("?{}", params.join("&"))
+    };
+    format!("http://{addr}/{query}")
+}
+
+/// The export of a labeller on `addr`, opened by its operator key (and the token, if any).
+pub fn export_url(
+    addr: SocketAddr,
+    format: ExportFormat,
+    operator_key: &str,
+    token: Option<&str>,
+) -> String {
+    let file = match format {
+        ExportFormat::Csv => "export.csv",
+        ExportFormat::Json => "export.json",
+    };
+    let token = token.map_or(String::new(), |t| format!("&token={t}"));
+    format!("http://{addr}/{file}?key={operator_key}{token}")
+}
+
 impl Labeller {
     /// Checks the options, opens the database, binds the address and starts serving;
     /// returns once requests are accepted.
@@ -282,19 +314,7 @@ impl Labeller {
 
     /// The page's address for `annotator` (with the token, if any).
     pub fn url(&self, annotator: Option<&str>) -> String {
-        let mut params = Vec::new();
-        if let Some(a) = annotator {
-            params.push(format!("annotator={}", http::url_encode(a)));
-        }
-        if let Some(t) = &self.token {
-            params.push(format!("token={t}"));
-        }
-        let query = if params.is_empty() {
-            String::new()
-        } else {
-            format!("?{}", params.join("&"))
-        };
-        format!("http://{}/{query}", self.addr)
+        page_url(self.addr, annotator, self.token.as_deref())
     }
 
     /// The operator key (see [`WebOptions::operator_key`]).
@@ -304,18 +324,7 @@ impl Labeller {
 
     /// The export's address, with the operator key (and the token, if any).
     pub fn export_url(&self, format: ExportFormat) -> String {
-        let file = match format {
-            ExportFormat::Csv => "export.csv",
-            ExportFormat::Json => "export.json",
-        };
-        let token = match &self.token {
-            Some(t) => format!("&token={t}"),
-            None => String::new(),
-        };
-        format!(
-            "http://{}/{file}?key={}{token}",
-            self.addr, self.operator_key
-        )
+        export_url(self.addr, format, &self.operator_key, self.token.as_deref())
     }
 
     pub fn stopper(&self) -> Stopper {

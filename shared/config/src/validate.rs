@@ -568,31 +568,23 @@ impl RunConfig {
             p.heartbeat_s,
             Low::AtLeast(MIN_HEARTBEAT_S),
         )?;
-        // (A NaN passes here and is refused just below.)
-        if p.hung_after_s <= p.heartbeat_s {
-            return refuse(
-                "pipeline.hung_after_s",
-                format!(
-                    "expected more than pipeline.heartbeat_s ({}), got {}: every actor would count as hung",
-                    p.heartbeat_s, p.hung_after_s
-                ),
-            );
+        // A silence or a lack of progress shorter than one heartbeat would be every actor's.
+        for (key, value, what) in [
+            ("pipeline.hung_after_s", p.hung_after_s, "hung"),
+            ("pipeline.stalled_after_s", p.stalled_after_s, "stalled"),
+        ] {
+            // (A NaN passes here and is refused just below.)
+            if value <= p.heartbeat_s {
+                return refuse(
+                    key,
+                    format!(
+                        "expected more than pipeline.heartbeat_s ({}), got {value}: every actor would count as {what}",
+                        p.heartbeat_s
+                    ),
+                );
+            }
+            seconds(key, value, Low::Above(0.0))?;
         }
-        seconds("pipeline.hung_after_s", p.hung_after_s, Low::Above(0.0))?;
-        if p.stalled_after_s <= p.heartbeat_s {
-            return refuse(
-                "pipeline.stalled_after_s",
-                format!(
-                    "expected more than pipeline.heartbeat_s ({}), got {}: every actor would count as stalled",
-                    p.heartbeat_s, p.stalled_after_s
-                ),
-            );
-        }
-        seconds(
-            "pipeline.stalled_after_s",
-            p.stalled_after_s,
-            Low::Above(0.0),
-        )?;
         seconds("pipeline.grace_s", p.grace_s, Low::AtLeast(0.0))?;
         seconds(
             "pipeline.checkpoint_every_s",

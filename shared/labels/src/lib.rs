@@ -310,18 +310,7 @@ impl Store {
                AND (?1 IS NULL OR run_id = ?1) AND id > ?2
              ORDER BY id",
         )?;
-        // Every column as SQLite holds it: a value of an unexpected type is this row's
-        // problem, decided below, not an error of the whole read.
-        let rows = stmt.query_map(params![run_id, after_row], |r| {
-            Ok((
-                r.get::<_, i64>(0)?,
-                r.get::<_, Value>(1)?,
-                r.get::<_, Value>(2)?,
-                r.get::<_, Value>(3)?,
-                r.get::<_, Value>(4)?,
-                r.get::<_, Value>(5)?,
-            ))
-        })?;
+        let rows = stmt.query_map(params![run_id, after_row], comparison_columns)?;
         let mut out = Vec::new();
         for row in rows {
             let (id, query_id, answer, goal, left, right) = row.context("reading the labels")?;
@@ -352,16 +341,7 @@ impl Store {
         let mut out = Vec::new();
         for &query_id in query_ids {
             let row = stmt
-                .query_row(params![run_id, query_id as i64], |r| {
-                    Ok((
-                        r.get::<_, i64>(0)?,
-                        r.get::<_, Value>(1)?,
-                        r.get::<_, Value>(2)?,
-                        r.get::<_, Value>(3)?,
-                        r.get::<_, Value>(4)?,
-                        r.get::<_, Value>(5)?,
-                    ))
-                })
+                .query_row(params![run_id, query_id as i64], comparison_columns)
                 .optional()
                 .context("reading the labels")?;
             let Some((id, qid, answer, goal, left, right)) = row else {
@@ -643,6 +623,22 @@ pub fn export(db_path: &Path, format: ExportFormat) -> Result<String> {
     }
     let store = Store::open(db_path)?;
     Ok(export_rows(&store.all()?, format))
+}
+
+/// The columns `id, query_id, answer, goal, left_state, right_state` of a label row, each
+/// as SQLite holds it: a value of an unexpected type is this row's problem, decided by
+/// `decode_comparison`, not an error of the whole read.
+type ComparisonColumns = (i64, Value, Value, Value, Value, Value);
+
+fn comparison_columns(r: &rusqlite::Row) -> rusqlite::Result<ComparisonColumns> {
+    Ok((
+        r.get(0)?,
+        r.get(1)?,
+        r.get(2)?,
+        r.get(3)?,
+        r.get(4)?,
+        r.get(5)?,
+    ))
 }
 
 #[cfg(test)]
