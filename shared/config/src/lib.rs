@@ -724,9 +724,10 @@ pub struct PipelineConfig {
     /// The learner publishes a policy snapshot every this many updates.
     pub snapshot_every_updates: u64,
     /// A rollout worker starts an episode only once the learner has done the updates the
-    /// schedule owes for all but this many of the episodes before it. 0: every episode is
-    /// acted by the policy trained on all earlier ones, as in lockstep; 1: the rollout worker
-    /// runs an episode while the learner trains on the last one.
+    /// schedule owes for all but this many of the episodes before it. 0 (the default): every
+    /// episode is acted by the policy trained on all earlier ones, as in lockstep; 1: the
+    /// rollout worker runs an episode while the learner trains on the last one (faster by
+    /// an episode's length, but robust success suffers: docs/RESULTS.md).
     pub policy_lag_episodes: u64,
     /// A query not answered within this time expires; training goes on without it.
     pub query_timeout_s: f64,
@@ -756,7 +757,7 @@ impl Default for PipelineConfig {
             rollout_workers: 1,
             labels: LabelSource::Synthetic,
             snapshot_every_updates: 100,
-            policy_lag_episodes: 1,
+            policy_lag_episodes: 0,
             query_timeout_s: 30.0,
             heartbeat_s: 0.5,
             hung_after_s: 10.0,
