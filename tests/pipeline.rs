@@ -83,6 +83,13 @@ fn trajectories_and_labels_are_neither_lost_nor_duplicated_between_processes() {
     );
     assert_eq!(counter(&dir, "selector", "unknown_labels"), 0);
     assert_eq!(counter(&dir, "rollout-0", "dropped_trajectories"), 0);
+    // pipeline.policy_lag_episodes = 0: every episode was acted by the policy trained on
+    // every episode before it, as in lockstep.
+    assert_eq!(
+        counter(&dir, "learner", "policy_lag_sum"),
+        0,
+        "a trajectory came from a policy behind the learner"
+    );
 }
 
 #[test]
