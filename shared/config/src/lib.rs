@@ -726,8 +726,8 @@ pub struct PipelineConfig {
     /// A rollout worker starts an episode only once the learner has done the updates the
     /// schedule owes for all but this many of the episodes before it. 0 (the default): every
     /// episode is acted by the policy trained on all earlier ones, as in lockstep; 1: the
-    /// rollout worker runs an episode while the learner trains on the last one (faster by
-    /// an episode's length, but robust success suffers: docs/RESULTS.md).
+    /// rollout worker runs an episode while the learner trains on the last one (no faster
+    /// where the learner sets the pace, as on every shipped benchmark).
     pub policy_lag_episodes: u64,
     /// A query not answered within this time expires; training goes on without it.
     pub query_timeout_s: f64,
