@@ -164,9 +164,9 @@ pub fn annotate(run_dir: &Path, options: &ScriptedOptions) -> Result<ScriptedCou
         };
         // The labeller closes connections idle for a few seconds; one that closed just as the
         // answer went out is tried once more (a second answer, if the first was stored, is
-        // refused, not stored twice).
-        // A labeller gone between question and answer (killed, restarting) loses this answer;
-        // asking again waits for it, or gives up after `UNREACHABLE_FOR`.
+        // refused, not stored twice). A labeller gone between question and answer (killed,
+        // restarting) loses this answer; asking again waits for it, or gives up after
+        // `UNREACHABLE_FOR`.
         let Ok(response) = post().or_else(|_| post()) else {
             counts.unsent += 1;
             std::thread::sleep(IDLE_WAIT);
