@@ -55,8 +55,10 @@
 //! Outputs, in the output directory (also after `--collect`): `results.csv` (one row per
 //! finished cell), `results.md` (a table per benchmark: per method, final and best eval
 //! distance as mean +- std across seeds, the paper's and the robust success, solved k of n,
-//! the median horizon-charged steps run, median timesteps, labels and wall time to solved), `curve-<benchmark>.png` (mean eval success and distance against timesteps with a
-//! +- std band, one colour per method), `logs/` (each cell's `huge run` output) and
+//! the median horizon-charged steps run, median timesteps, labels and wall time to solved), `curve-<benchmark>.png` (mean eval
+//! success and distance against timesteps with a +- std band, one colour per method),
+//! `solved-<benchmark>.png` (the labels and env steps each seed needed to be solved, per
+//! method, with their median), `logs/` (each cell's `huge run` output) and
 //! `experiment.toml` (the file as last run).
 //!
 //! # Wiring it into the `huge` CLI (`actors/main.rs`; `actors/cli/main.rs` after the reorganisation)
@@ -120,7 +122,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 
 pub use cell::{shell_quote, CellState, CELL_DONE};
-pub use plot::{band, plot_band_curves, BandPoint};
+pub use plot::{band, plot_band_curves, plot_to_solved, BandPoint, SeedOutcome};
 pub use results::{
     collect, median, results_csv, results_markdown, write_outputs, CellResult, Collected, Missing,
     RESULTS_CSV, RESULTS_HEADER, RESULTS_MD,

@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use huge_report::{mean_std, read_metrics, MetricsRow, Summary, METRICS_FILE, SUMMARY_FILE};
 
 use crate::cell::CellState;
+use crate::plot::SeedOutcome;
 use crate::spec::{Cell, Grid};
 
 pub const RESULTS_CSV: &str = "results.csv";
@@ -284,8 +285,9 @@ fn shown_from_root(path: &Path, root: &Path) -> PathBuf {
     abs.strip_prefix(root).map_or(abs.clone(), Path::to_owned)
 }
 
-/// Writes `results.csv`, `results.md` and one `curve-<benchmark>.png` per benchmark with at
-/// least one finished cell into the grid's output directory; returns the paths written.
+/// Writes `results.csv`, `results.md` and, per benchmark with at least one finished cell,
+/// `curve-<benchmark>.png` (learning curves) and `solved-<benchmark>.png` (labels and env steps
+/// each seed needed) into the grid's output directory; returns the paths written.
 pub fn write_outputs(grid: &Grid, collected: &Collected) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(&grid.out)
         .with_context(|| format!("cannot create {}", grid.out.display()))?;
@@ -321,6 +323,30 @@ pub fn write_outputs(grid: &Grid, collected: &Collected) -> Result<Vec<PathBuf>>
         let path = grid.out.join(format!("curve-{}.png", bench.name));
         let title = format!("{}: {} (mean +- std across seeds)", grid.name, bench.name);
         crate::plot::plot_band_curves(&series, &title, &path)?;
+        written.push(path);
+
+        let outcomes: Vec<(String, Vec<SeedOutcome>)> = grid
+            .methods
+            .iter()
+            .map(|m| {
+                let seeds = collected
+                    .results
+                    .iter()
+                    .filter(|r| {
+                        let c = &grid.cells[r.cell];
+                        c.benchmark == bench.name && &c.method == m
+                    })
+                    .map(|r| r.summary.solved.as_ref().map(|s| (s.labels, s.timesteps)))
+                    .collect();
+                (m.clone(), seeds)
+            })
+            .collect();
+        let path = grid.out.join(format!("solved-{}.png", bench.name));
+        let title = format!(
+            "{}: {}, each seed to solved (bar: median; x: not solved)",
+            grid.name, bench.name
+        );
+        crate::plot::plot_to_solved(&outcomes, &title, &path)?;
         written.push(path);
     }
     Ok(written)

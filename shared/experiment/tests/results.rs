@@ -158,8 +158,10 @@ fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
         "{md}"
     );
 
-    let png = std::fs::read(out.join("curve-four_rooms.png")).unwrap();
-    assert_eq!(&png[1..4], b"PNG");
+    for figure in ["curve-four_rooms.png", "solved-four_rooms.png"] {
+        let png = std::fs::read(out.join(figure)).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{figure}");
+    }
     // The hand-made directories are untouched: collect deletes nothing.
     assert!(dir("b", 2).join("metrics.csv").is_file());
 }

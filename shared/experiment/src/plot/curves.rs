@@ -8,18 +8,9 @@ use anyhow::{anyhow, Context, Result};
 use huge_report::{fonts_available, MetricsRow, FONT};
 use plotters::prelude::*;
 
+use super::{compact, PALETTE};
+
 const SIZE: (u32, u32) = (900, 800);
-/// One colour per method, in the order of the experiment file (then around again).
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
 /// At most this many points per curve: the union of every seed's evaluation timesteps, thinned.
 const MAX_POINTS: usize = 400;
 
@@ -225,19 +216,6 @@ fn draw(
     }
     root.present().map_err(|e| fail(&e))?;
     Ok(())
-}
-
-/// Timesteps as `950`, `12k`, `1.5M`.
-fn compact(t: u64) -> String {
-    let trim = |x: f64, unit: &str| {
-        let s = format!("{x:.1}");
-        format!("{}{unit}", s.strip_suffix(".0").unwrap_or(&s))
-    };
-    match t {
-        0..1_000 => t.to_string(),
-        1_000..1_000_000 => trim(t as f64 / 1e3, "k"),
-        _ => trim(t as f64 / 1e6, "M"),
-    }
 }
 
 #[cfg(test)]

@@ -1,0 +1,171 @@
+//! What each seed needed to be solved, per method: labels (left panel) and env steps (right
+//! panel), one dot per solved seed and a bar at their median; a seed not solved within its
+//! budget is a cross at the top of the panel. The axes of the paper's ablation figures
+//! (labels and timesteps to success against the setting studied).
+
+use std::path::Path;
+
+use anyhow::{anyhow, Context, Result};
+use huge_report::{fonts_available, FONT};
+use plotters::prelude::*;
+
+use super::{compact, PALETTE};
+
+const SIZE: (u32, u32) = (1000, 450);
+/// The x axis counts hundredths of a column (plotters formats only integer axes with key
+/// points of one's choosing): method `i` is centred at `i * COLUMN`.
+const COLUMN: i32 = 100;
+/// Seeds of one method are spread over this much of its column so that equal values stay
+/// visible.
+const SPREAD: i32 = 40;
+
+/// One seed's outcome: `Some((labels, timesteps))` where it was solved, `None` where its
+/// budget ran out first.
+pub type SeedOutcome = Option<(u64, u64)>;
+
+/// Draws `path`: for each `(method, seeds)` in order, one column per panel. Without a system
+/// font it is drawn without text.
+pub fn plot_to_solved(
+    series: &[(String, Vec<SeedOutcome>)],
+    title: &str,
+    path: &Path,
+) -> Result<()> {
+    draw(series, title, path, fonts_available())
+        .with_context(|| format!("cannot draw what the seeds needed to {}", path.display()))
+}
+
+fn median(values: &mut [u64]) -> Option<f64> {
+    values.sort_unstable();
+    let n = values.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(values[n / 2] as f64),
+        _ => Some((values[n / 2 - 1] + values[n / 2]) as f64 / 2.0),
+    }
+}
+
+fn draw(series: &[(String, Vec<SeedOutcome>)], title: &str, path: &Path, text: bool) -> Result<()> {
+    let fail = |e: &dyn std::fmt::Display| anyhow!("{e}");
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    let root = if text {
+        root.titled(title, (FONT, 20)).map_err(|e| fail(&e))?
+    } else {
+        root
+    };
+    let (left, right) = root.split_horizontally(SIZE.0 / 2);
+    let columns = series.len().max(1);
+    let names: Vec<&str> = series.iter().map(|(name, _)| name.as_str()).collect();
+
+    for (panel, area) in [(0, &left), (1, &right)] {
+        let value = |&(labels, steps): &(u64, u64)| if panel == 0 { labels } else { steps };
+        let top = series
+            .iter()
+            .flat_map(|(_, seeds)| seeds.iter().flatten().map(value))
+            .max()
+            .unwrap_or(0)
+            .max(1) as f64
+            * 1.15;
+        let x_range = (-COLUMN / 2..columns as i32 * COLUMN - COLUMN / 2)
+            .with_key_points((0..columns as i32).map(|i| i * COLUMN).collect());
+        let mut builder = ChartBuilder::on(area);
+        builder.margin(15);
+        if text {
+            builder.x_label_area_size(40).y_label_area_size(60);
+        }
+        let mut chart = builder
+            .build_cartesian_2d(x_range, 0f64..top)
+            .map_err(|e| fail(&e))?;
+        let name_at = |x: &i32| match (x % COLUMN, usize::try_from(x / COLUMN)) {
+            (0, Ok(i)) => names.get(i).copied().unwrap_or("").to_owned(),
+            _ => String::new(),
+        };
+        chart
+            .configure_mesh()
+            .y_desc(if panel == 0 {
+                "labels to solved"
+            } else {
+                "env steps to solved"
+            })
+            .x_label_formatter(&name_at)
+            .y_label_formatter(&|y| compact(y.max(0.0) as u64))
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 15))
+            .disable_x_mesh()
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(|e| fail(&e))?;
+        for (i, (_, seeds)) in series.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            let offset = |k: usize| match seeds.len() {
+                0 | 1 => 0,
+                n => SPREAD * k as i32 / (n as i32 - 1) - SPREAD / 2,
+            };
+            let x = i as i32 * COLUMN;
+            let mut solved: Vec<u64> = seeds.iter().flatten().map(value).collect();
+            if let Some(m) = median(&mut solved) {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x - SPREAD * 3 / 4, m), (x + SPREAD * 3 / 4, m)],
+                        color.stroke_width(3),
+                    )))
+                    .map_err(|e| fail(&e))?;
+            }
+            for (k, outcome) in seeds.iter().enumerate() {
+                let at = x + offset(k);
+                match outcome {
+                    Some(o) => chart
+                        .draw_series(std::iter::once(Circle::new(
+                            (at, value(o) as f64),
+                            5,
+                            color.filled(),
+                        )))
+                        .map_err(|e| fail(&e))?,
+                    None => chart
+                        .draw_series(std::iter::once(Cross::new(
+                            (at, top * 0.97),
+                            6,
+                            color.stroke_width(2),
+                        )))
+                        .map_err(|e| fail(&e))?,
+                };
+            }
+        }
+    }
+    root.present().map_err(|e| fail(&e))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_median_of_solved_seeds_ignores_their_order() {
+        assert_eq!(median(&mut [30, 10, 20]), Some(20.0));
+        assert_eq!(median(&mut [40, 10, 30, 20]), Some(25.0));
+        assert_eq!(median(&mut []), None);
+    }
+
+    #[test]
+    fn the_figure_is_drawn_with_unsolved_seeds_and_methods_without_any() {
+        let dir = tempfile::tempdir().unwrap();
+        let series = vec![
+            (
+                "noise-0".to_owned(),
+                vec![Some((2_540, 28_220)), Some((2_739, 29_512)), None],
+            ),
+            ("noise-1.0".to_owned(), vec![None, None]),
+            ("not-run".to_owned(), vec![]),
+        ];
+        for text in [true, false] {
+            let path = dir.path().join(format!("solved-{text}.png"));
+            draw(&series, "test", &path, text && fonts_available()).unwrap();
+            let bytes = std::fs::read(&path).unwrap();
+            assert_eq!(&bytes[1..4], b"PNG");
+            let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+            let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+            assert_eq!((width, height), SIZE);
+        }
+    }
+}
