@@ -15,6 +15,13 @@
 //! machine to itself, as far as this bench is concerned). The `--set`s go to both runs;
 //! `--only multi-process` (or `--only lockstep`) runs one of them.
 //!
+//! `./huge bench --e2e -- --grid` measures a grid's throughput, cells per hour: the same four
+//! Four Rooms cells (seeds 0-3, the shipped config, a fixed budget of `HUGE_E2E_GRID_STEPS` env
+//! steps, default 3,000, no stop at success, so both arms do the same work) run as
+//! `huge experiment` runs them, lockstep two at a time (one core each) against multi-process
+//! one at a time (both cores), the two arms alternated for `HUGE_E2E_GRID_ROUNDS` rounds
+//! (default 2); it prints each round's wall time, the medians and their ratio.
+//!
 //! Under `cargo test --all-targets` (the test run, CI) it runs one quick row (four rooms, small
 //! networks, 1 s of warm-up and 1 s of measurement) and checks that it measured env steps;
 //! under a plain `./huge bench` (no `HUGE_E2E=1`) it only says how to run it.
@@ -312,6 +319,140 @@ fn solve_run(root: &Path, lockstep: bool, sets: &[String], timeout: Duration) ->
     }
 }
 
+/// One arm of the grid bench: runs `seeds.len()` cells, at most `jobs` at once, each `huge run`
+/// as the experiment runner starts it; returns the wall seconds of the whole grid and each
+/// cell's env steps as its summary.json reports them (None: no summary).
+fn grid_round(
+    root: &Path,
+    lockstep: bool,
+    jobs: usize,
+    seeds: &[u64],
+    sets: &[String],
+) -> (f64, Vec<Option<u64>>) {
+    let arm = if lockstep {
+        "lockstep"
+    } else {
+        "multi-process"
+    };
+    let dir = |seed: u64| root.join(format!("{arm}-s{seed}"));
+    let started = Instant::now();
+    let mut queue = seeds.iter().copied();
+    let mut running: Vec<Child> = Vec::new();
+    loop {
+        running.retain_mut(|c| c.try_wait().ok().flatten().is_none());
+        while running.len() < jobs {
+            let Some(seed) = queue.next() else { break };
+            let mut cmd = Command::new(HUGE);
+            cmd.arg("run")
+                .arg(config("four_rooms"))
+                .args(["--seed", &seed.to_string(), "--run-dir"])
+                .arg(dir(seed));
+            if lockstep {
+                cmd.arg("--lockstep");
+            }
+            for o in sets {
+                cmd.args(["--set", o]);
+            }
+            running.push(
+                cmd.stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .expect("starting the huge binary"),
+            );
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let steps = seeds
+        .iter()
+        .map(|&seed| {
+            let summary: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(dir(seed).join("summary.json")).ok()?)
+                    .ok()?;
+            summary["timesteps"].as_u64()
+        })
+        .collect();
+    (wall, steps)
+}
+
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
+    }
+}
+
+/// `--grid`: cells per hour of a fixed Four Rooms grid, lockstep two at a time against
+/// multi-process one at a time, alternated.
+fn grid_bench(root: &Path) {
+    let var = |name: &str, default: u64| {
+        std::env::var(name)
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(default)
+    };
+    let steps = var("HUGE_E2E_GRID_STEPS", 3_000);
+    let rounds = var("HUGE_E2E_GRID_ROUNDS", 2).max(1);
+    let seeds = [0, 1, 2, 3];
+    let sets = vec![
+        format!("run.timesteps={steps}"),
+        "run.stop_on_success=false".to_owned(),
+    ];
+    println!(
+        "grid throughput: Four Rooms as shipped, seeds {seeds:?}, {steps} env steps a cell, \
+         no stop at success; {rounds} rounds, the arms alternated"
+    );
+    println!("| round | arm | cells at once | wall s | cells per hour | env steps per cell |");
+    println!("|---|---|---|---|---|---|");
+    let mut walls: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    for round in 0..rounds {
+        // Alternate which arm goes first, so that a drift of the machine's load hits both.
+        let order = if round % 2 == 0 {
+            [true, false]
+        } else {
+            [false, true]
+        };
+        for lockstep in order {
+            let jobs = if lockstep { 2 } else { 1 };
+            let dir = root.join(format!("grid-{round}"));
+            let (wall, cell_steps) = grid_round(&dir, lockstep, jobs, &seeds, &sets);
+            let arm = if lockstep {
+                "lockstep"
+            } else {
+                "multi-process"
+            };
+            println!(
+                "| {round} | {arm} | {jobs} | {wall:.0} | {:.1} | {} |",
+                seeds.len() as f64 * 3600.0 / wall,
+                cell_steps
+                    .iter()
+                    .map(|s| s.map_or("no summary".to_owned(), |s| s.to_string()))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            walls[usize::from(!lockstep)].push(wall);
+        }
+    }
+    let lockstep = median(&mut walls[0]);
+    let pipeline = median(&mut walls[1]);
+    println!(
+        "median wall: lockstep {lockstep:.0} s ({:.1} cells/h), multi-process {pipeline:.0} s \
+         ({:.1} cells/h); ratio {:.2}x cells per hour",
+        seeds.len() as f64 * 3600.0 / lockstep,
+        seeds.len() as f64 * 3600.0 / pipeline,
+        lockstep / pipeline
+    );
+}
+
 fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -330,7 +471,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if !common::measuring() {
         // Test mode (`cargo test --all-targets`, CI): one short row, so that the bench cannot
-        // rot: the smallest setting, 1 s of warm-up, 1 s of measurement.
+        // rot: the smallest setting, 1 s of warm-up, 1 s of measurement, and one grid cell per arm.
         let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("target/e2e")
             .join(format!("quick-{}", std::process::id()));
@@ -346,6 +487,24 @@ fn main() {
             "e2e quick mode: no env steps measured ({steps:?}); see {}",
             root.display()
         );
+        // And the grid bench's arms, one small cell each.
+        let sets: Vec<String> = SMALL
+            .iter()
+            .map(|s| s.to_string())
+            .chain([
+                "run.timesteps=300".into(),
+                "run.stop_on_success=false".into(),
+            ])
+            .collect();
+        for (lockstep, jobs) in [(true, 2), (false, 1)] {
+            let (wall, steps) = grid_round(&root, lockstep, jobs, &[0], &sets);
+            assert!(
+                steps[0].is_some_and(|s| s >= 300),
+                "e2e quick mode: the grid cell (lockstep {lockstep}) did not run its budget \
+                 ({steps:?} env steps in {wall:.0} s); see {}",
+                root.display()
+            );
+        }
         let _ = std::fs::remove_dir_all(&root);
         println!("e2e quick mode ok; the full bench: ./huge bench --e2e");
         return;
@@ -362,6 +521,11 @@ fn main() {
         .join("target/e2e")
         .join(format!("{}", std::process::id()));
     println!("e2e on {}", machine());
+    if args.iter().any(|a| a == "--grid") {
+        grid_bench(&root);
+        println!("e2e done on {}", machine());
+        return;
+    }
     if args.iter().any(|a| a == "--solve") {
         let sets: Vec<String> = args
             .windows(2)
@@ -390,11 +554,6 @@ fn main() {
             if only.as_deref().is_some_and(|o| o != what) {
                 continue;
             }
-            let what = if lockstep {
-                "lockstep"
-            } else {
-                "multi-process"
-            };
             println!("  {what}: {}", solve_run(&root, lockstep, &sets, timeout));
         }
         println!("e2e done on {}", machine());
