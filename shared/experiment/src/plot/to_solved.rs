@@ -45,8 +45,20 @@ fn median(values: &mut [u64]) -> Option<f64> {
 }
 
 fn draw(series: &[(String, Vec<SeedOutcome>)], title: &str, path: &Path, text: bool) -> Result<()> {
+    draw_on(BitMapBackend::new(path, SIZE), series, title, text)
+}
+
+fn draw_on<DB: DrawingBackend>(
+    backend: DB,
+    series: &[(String, Vec<SeedOutcome>)],
+    title: &str,
+    text: bool,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     let fail = |e: &dyn std::fmt::Display| anyhow!("{e}");
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    let root = backend.into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(&e))?;
     let root = if text {
         root.titled(title, (FONT, 20)).map_err(|e| fail(&e))?
@@ -145,6 +157,35 @@ mod tests {
         assert_eq!(median(&mut [30, 10, 20]), Some(20.0));
         assert_eq!(median(&mut [40, 10, 30, 20]), Some(25.0));
         assert_eq!(median(&mut []), None);
+    }
+
+    #[test]
+    fn unsolved_seeds_are_drawn_and_a_method_without_cells_draws_nothing() {
+        let series = vec![
+            (
+                "solved".to_owned(),
+                vec![Some((100, 1_000)), Some((120, 1_500))],
+            ),
+            ("unsolved".to_owned(), vec![None, None]),
+            ("not-run".to_owned(), vec![]),
+        ];
+        let mut pixels = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
+        draw_on(
+            BitMapBackend::with_buffer(&mut pixels, SIZE),
+            &series,
+            "test",
+            false,
+        )
+        .unwrap();
+        let count = |c: RGBColor| {
+            pixels
+                .chunks_exact(3)
+                .filter(|p| p == &[c.0, c.1, c.2])
+                .count()
+        };
+        assert!(count(PALETTE[0]) > 0, "the solved seeds' dots and median");
+        assert!(count(PALETTE[1]) > 0, "the unsolved seeds' crosses");
+        assert_eq!(count(PALETTE[2]), 0, "a method with no finished cell");
     }
 
     #[test]
