@@ -22,6 +22,12 @@
 //! one at a time (both cores), the two arms alternated for `HUGE_E2E_GRID_ROUNDS` rounds
 //! (default 2); it prints each round's wall time, the medians and their ratio.
 //!
+//! `./huge bench --e2e -- --storm` measures what a storm of faults costs the time to target:
+//! per seed (`HUGE_E2E_STORM_SEEDS`, default `0,1,2,3`), Four Rooms with MLP(256, 256) run to
+//! success undisturbed, then again under 20 faults one every 0.75 s (16 `kill -9` and 4 SIGSTOP
+//! of random actors, from the 20th episode, with restart policies loose enough for it); it
+//! prints env steps and labels to solved of both, their ratios and the median ratio.
+//!
 //! Under `cargo test --all-targets` (the test run, CI) it runs one quick row (four rooms, small
 //! networks, 1 s of warm-up and 1 s of measurement) and checks that it measured env steps;
 //! under a plain `./huge bench` (no `HUGE_E2E=1`) it only says how to run it.
@@ -453,6 +459,140 @@ fn grid_bench(root: &Path) {
     );
 }
 
+/// Restart policies loose enough for a storm of 20 faults in 15 s (the shipped ones fail a run
+/// whose actor dies a sixth time in a minute), a 2 s hang check for the stopped actors, and
+/// checkpoints every 2 s so that a killed learner loses little.
+const STORM_POLICIES: &[&str] = &[
+    "pipeline.rollout_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
+    "pipeline.learner_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
+    "pipeline.selector_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
+    "pipeline.labeller_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
+    "pipeline.hung_after_s=2",
+    "pipeline.checkpoint_every_s=2",
+];
+const VICTIMS: [&str; 4] = ["rollout-0", "learner", "selector", "labeller"];
+
+/// Runs one seed to success or its budget, under `faults` faults when `faults > 0`; returns
+/// `(env steps, labels)` to solved (None: not solved) and the restarts counted.
+fn storm_run(dir: &Path, seed: u64, sets: &[String], faults: usize) -> (Option<(u64, u64)>, u64) {
+    let mut cmd = Command::new(HUGE);
+    cmd.arg("run")
+        .arg(config("four_rooms"))
+        .args(["--seed", &seed.to_string(), "--run-dir"])
+        .arg(dir);
+    for o in sets {
+        cmd.args(["--set", o]);
+    }
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting the huge binary");
+    let run = RunDir::at(dir);
+    if faults > 0 {
+        let started = Instant::now();
+        while started.elapsed() < Duration::from_secs(120) {
+            let s = read_actor_statuses(&run);
+            let ready = VICTIMS.iter().all(|v| s.contains_key(*v))
+                && s.get("rollout-0")
+                    .is_some_and(|r| counter(r, "episodes") >= 20);
+            if ready || child.try_wait().ok().flatten().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        // The tests' fixed pseudo-random walk over the actors, so a storm can be replayed.
+        let mut state: u64 = 0x2545_f491_4f6c_dd1d;
+        let mut hit: Vec<u32> = Vec::new();
+        while hit.len() < faults && child.try_wait().ok().flatten().is_none() {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let victim = VICTIMS[(state % 4) as usize];
+            let Some(pid) = read_actor_statuses(&run).get(victim).map(|s| s.header.pid) else {
+                continue;
+            };
+            if hit.contains(&pid) || !huge_ipc::process_alive(pid) {
+                std::thread::sleep(Duration::from_millis(50));
+                continue;
+            }
+            let signal = if hit.len() % 5 == 4 {
+                libc::SIGSTOP
+            } else {
+                libc::SIGKILL
+            };
+            // SAFETY: kill(2) on an actor of the run this bench started.
+            unsafe { libc::kill(pid as i32, signal) };
+            hit.push(pid);
+            std::thread::sleep(Duration::from_millis(750));
+        }
+    }
+    let _ = child.wait();
+    let summary: serde_json::Value = std::fs::read(dir.join("summary.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or_default();
+    let solved = &summary["solved"];
+    let to = solved["timesteps"].as_u64().zip(solved["labels"].as_u64());
+    let restarts = read_actor_statuses(&run)
+        .values()
+        .map(|s| s.header.incarnation)
+        .sum();
+    (to, restarts)
+}
+
+/// `--storm`: env steps and labels to solved under 20 faults against the same seed undisturbed.
+fn storm_bench(root: &Path) {
+    let seeds: Vec<u64> = std::env::var("HUGE_E2E_STORM_SEEDS")
+        .unwrap_or_else(|_| "0,1,2,3".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let sets: Vec<String> = [
+        "learner.hidden=[256, 256]",
+        "selector.hidden=[256, 256]",
+        "run.stop_on_success=true",
+        "run.timesteps=100000",
+    ]
+    .iter()
+    .chain(STORM_POLICIES)
+    .map(|s| s.to_string())
+    .collect();
+    println!(
+        "storm: Four Rooms, MLP(256, 256), to success (robust, twice) or 100,000 env steps; \
+         20 faults one every 0.75 s from episode 20; seeds {seeds:?}"
+    );
+    println!("| seed | undisturbed: env steps, labels to solved | storm: env steps, labels to solved | restarts | ratio env steps | ratio labels |");
+    println!("|---|---|---|---|---|---|");
+    let show = |t: Option<(u64, u64)>| t.map_or("not solved".into(), |(s, l)| format!("{s}, {l}"));
+    let (mut steps_ratios, mut label_ratios) = (Vec::new(), Vec::new());
+    for &seed in &seeds {
+        let (quiet, _) = storm_run(&root.join(format!("quiet-s{seed}")), seed, &sets, 0);
+        let (storm, restarts) = storm_run(&root.join(format!("storm-s{seed}")), seed, &sets, 20);
+        let ratio = |f: fn((u64, u64)) -> u64| match (quiet, storm) {
+            (Some(q), Some(s)) => Some(f(s) as f64 / f(q).max(1) as f64),
+            _ => None,
+        };
+        let (rs, rl) = (ratio(|t| t.0), ratio(|t| t.1));
+        steps_ratios.extend(rs);
+        label_ratios.extend(rl);
+        let fmt = |r: Option<f64>| r.map_or("-".into(), |r| format!("{r:.2}x"));
+        println!(
+            "| {seed} | {} | {} | {restarts} | {} | {} |",
+            show(quiet),
+            show(storm),
+            fmt(rs),
+            fmt(rl)
+        );
+    }
+    println!(
+        "median ratio over the {} seeds solved both ways: env steps {:.2}x, labels {:.2}x",
+        steps_ratios.len(),
+        median(&mut steps_ratios),
+        median(&mut label_ratios)
+    );
+}
+
 fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -521,6 +661,11 @@ fn main() {
         .join("target/e2e")
         .join(format!("{}", std::process::id()));
     println!("e2e on {}", machine());
+    if args.iter().any(|a| a == "--storm") {
+        storm_bench(&root);
+        println!("e2e done on {}", machine());
+        return;
+    }
     if args.iter().any(|a| a == "--grid") {
         grid_bench(&root);
         println!("e2e done on {}", machine());
