@@ -23,10 +23,12 @@
 //! (default 2); it prints each round's wall time, the medians and their ratio.
 //!
 //! `./huge bench --e2e -- --storm` measures what a storm of faults costs the time to target:
-//! per seed (`HUGE_E2E_STORM_SEEDS`, default `0,1,2,3`), Four Rooms with MLP(256, 256) run to
-//! success undisturbed, then again under 20 faults one every 0.75 s (16 `kill -9` and 4 SIGSTOP
-//! of random actors, from the 20th episode, with restart policies loose enough for it); it
-//! prints env steps and labels to solved of both, their ratios and the median ratio.
+//! per seed (`HUGE_E2E_STORM_SEEDS`, default `0,1,2,3`), Four Rooms with MLP(256, 256) for
+//! 40,000 env steps undisturbed, then again under 20 faults one every 0.75 s (16 `kill -9` and
+//! 4 SIGSTOP of random actors, from the 20th episode, with restart policies loose enough for
+//! it); it prints the env steps and labels to the target of both (the paper's evaluation's
+//! first success >= 0.9; these small networks often miss the robust one), their ratios and the
+//! median ratio.
 //!
 //! Under `cargo test --all-targets` (the test run, CI) it runs one quick row (four rooms, small
 //! networks, 1 s of warm-up and 1 s of measurement) and checks that it measured env steps;
@@ -472,8 +474,9 @@ const STORM_POLICIES: &[&str] = &[
 ];
 const VICTIMS: [&str; 4] = ["rollout-0", "learner", "selector", "labeller"];
 
-/// Runs one seed to success or its budget, under `faults` faults when `faults > 0`; returns
-/// `(env steps, labels)` to solved (None: not solved) and the restarts counted.
+/// Runs one seed to the target or its budget, under `faults` faults when `faults > 0`; returns
+/// `(env steps, labels)` to the paper's evaluation's first success (None: not reached) and the
+/// restarts counted.
 fn storm_run(dir: &Path, seed: u64, sets: &[String], faults: usize) -> (Option<(u64, u64)>, u64) {
     let mut cmd = Command::new(HUGE);
     cmd.arg("run")
@@ -532,8 +535,8 @@ fn storm_run(dir: &Path, seed: u64, sets: &[String], faults: usize) -> (Option<(
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok())
         .unwrap_or_default();
-    let solved = &summary["solved"];
-    let to = solved["timesteps"].as_u64().zip(solved["labels"].as_u64());
+    let target = &summary["paper_success"];
+    let to = target["timesteps"].as_u64().zip(target["labels"].as_u64());
     let restarts = read_actor_statuses(&run)
         .values()
         .map(|s| s.header.incarnation)
@@ -541,7 +544,8 @@ fn storm_run(dir: &Path, seed: u64, sets: &[String], faults: usize) -> (Option<(
     (to, restarts)
 }
 
-/// `--storm`: env steps and labels to solved under 20 faults against the same seed undisturbed.
+/// `--storm`: env steps and labels to the target under 20 faults against the same seed
+/// undisturbed.
 fn storm_bench(root: &Path) {
     let seeds: Vec<u64> = std::env::var("HUGE_E2E_STORM_SEEDS")
         .unwrap_or_else(|_| "0,1,2,3".into())
@@ -551,20 +555,22 @@ fn storm_bench(root: &Path) {
     let sets: Vec<String> = [
         "learner.hidden=[256, 256]",
         "selector.hidden=[256, 256]",
+        // It stops at the robust success; the target read is the paper's evaluation's.
         "run.stop_on_success=true",
-        "run.timesteps=100000",
+        "run.timesteps=40000",
     ]
     .iter()
     .chain(STORM_POLICIES)
     .map(|s| s.to_string())
     .collect();
     println!(
-        "storm: Four Rooms, MLP(256, 256), to success (robust, twice) or 100,000 env steps; \
-         20 faults one every 0.75 s from episode 20; seeds {seeds:?}"
+        "storm: Four Rooms, MLP(256, 256), 40,000 env steps (or to robust success); target: \
+         the paper's evaluation's first success >= 0.9; 20 faults one every 0.75 s from \
+         episode 20; seeds {seeds:?}"
     );
-    println!("| seed | undisturbed: env steps, labels to solved | storm: env steps, labels to solved | restarts | ratio env steps | ratio labels |");
+    println!("| seed | undisturbed: env steps, labels to target | storm: env steps, labels to target | restarts | ratio env steps | ratio labels |");
     println!("|---|---|---|---|---|---|");
-    let show = |t: Option<(u64, u64)>| t.map_or("not solved".into(), |(s, l)| format!("{s}, {l}"));
+    let show = |t: Option<(u64, u64)>| t.map_or("not reached".into(), |(s, l)| format!("{s}, {l}"));
     let (mut steps_ratios, mut label_ratios) = (Vec::new(), Vec::new());
     for &seed in &seeds {
         let (quiet, _) = storm_run(&root.join(format!("quiet-s{seed}")), seed, &sets, 0);
@@ -586,7 +592,7 @@ fn storm_bench(root: &Path) {
         );
     }
     println!(
-        "median ratio over the {} seeds solved both ways: env steps {:.2}x, labels {:.2}x",
+        "median ratio over the {} seeds that reached it both ways: env steps {:.2}x, labels {:.2}x",
         steps_ratios.len(),
         median(&mut steps_ratios),
         median(&mut label_ratios)
