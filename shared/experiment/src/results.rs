@@ -329,14 +329,23 @@ pub fn write_outputs(grid: &Grid, collected: &Collected) -> Result<Vec<PathBuf>>
             .methods
             .iter()
             .map(|m| {
-                let seeds = collected
-                    .results
+                let seeds = grid
+                    .seeds
                     .iter()
-                    .filter(|r| {
-                        let c = &grid.cells[r.cell];
-                        c.benchmark == bench.name && &c.method == m
+                    .map(|&seed| {
+                        let result = collected.results.iter().find(|r| {
+                            let c = &grid.cells[r.cell];
+                            c.benchmark == bench.name && &c.method == m && c.seed == seed
+                        });
+                        match result.map(|r| r.summary.solved.as_ref()) {
+                            None => SeedOutcome::NotRun,
+                            Some(None) => SeedOutcome::Unsolved,
+                            Some(Some(s)) => SeedOutcome::Solved {
+                                labels: s.labels,
+                                timesteps: s.timesteps,
+                            },
+                        }
                     })
-                    .map(|r| r.summary.solved.as_ref().map(|s| (s.labels, s.timesteps)))
                     .collect();
                 (m.clone(), seeds)
             })

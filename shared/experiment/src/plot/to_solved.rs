@@ -19,9 +19,28 @@ const COLUMN: i32 = 100;
 /// visible.
 const SPREAD: i32 = 40;
 
-/// One seed's outcome: `Some((labels, timesteps))` where it was solved, `None` where its
-/// budget ran out first.
-pub type SeedOutcome = Option<(u64, u64)>;
+/// One seed's outcome, in the order of the experiment's seeds (so a seed keeps its place in
+/// its column whichever others have finished).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SeedOutcome {
+    Solved {
+        labels: u64,
+        timesteps: u64,
+    },
+    /// Its budget ran out first.
+    Unsolved,
+    /// No finished cell yet: nothing is drawn.
+    NotRun,
+}
+
+impl SeedOutcome {
+    fn solved(&self) -> Option<(u64, u64)> {
+        match *self {
+            SeedOutcome::Solved { labels, timesteps } => Some((labels, timesteps)),
+            _ => None,
+        }
+    }
+}
 
 /// Draws `path`: for each `(method, seeds)` in order, one column per panel. Without a system
 /// font it is drawn without text.
@@ -73,7 +92,8 @@ where
         let value = |&(labels, steps): &(u64, u64)| if panel == 0 { labels } else { steps };
         let top = series
             .iter()
-            .flat_map(|(_, seeds)| seeds.iter().flatten().map(value))
+            .flat_map(|(_, seeds)| seeds.iter().filter_map(SeedOutcome::solved))
+            .map(|o| value(&o))
             .max()
             .unwrap_or(0)
             .max(1) as f64
@@ -114,7 +134,11 @@ where
                 n => SPREAD * k as i32 / (n as i32 - 1) - SPREAD / 2,
             };
             let x = i as i32 * COLUMN;
-            let mut solved: Vec<u64> = seeds.iter().flatten().map(value).collect();
+            let mut solved: Vec<u64> = seeds
+                .iter()
+                .filter_map(SeedOutcome::solved)
+                .map(|o| value(&o))
+                .collect();
             if let Some(m) = median(&mut solved) {
                 chart
                     .draw_series(std::iter::once(PathElement::new(
@@ -126,14 +150,15 @@ where
             for (k, outcome) in seeds.iter().enumerate() {
                 let at = x + offset(k);
                 match outcome {
-                    Some(o) => chart
+                    SeedOutcome::NotRun => continue,
+                    SeedOutcome::Solved { labels, timesteps } => chart
                         .draw_series(std::iter::once(Circle::new(
-                            (at, value(o) as f64),
+                            (at, value(&(*labels, *timesteps)) as f64),
                             5,
                             color.filled(),
                         )))
                         .map_err(|e| fail(&e))?,
-                    None => chart
+                    SeedOutcome::Unsolved => chart
                         .draw_series(std::iter::once(Cross::new(
                             (at, top * 0.97),
                             6,
@@ -152,6 +177,10 @@ where
 mod tests {
     use super::*;
 
+    fn solved(labels: u64, timesteps: u64) -> SeedOutcome {
+        SeedOutcome::Solved { labels, timesteps }
+    }
+
     #[test]
     fn the_median_of_solved_seeds_ignores_their_order() {
         assert_eq!(median(&mut [30, 10, 20]), Some(20.0));
@@ -164,10 +193,16 @@ mod tests {
         let series = vec![
             (
                 "solved".to_owned(),
-                vec![Some((100, 1_000)), Some((120, 1_500))],
+                vec![solved(100, 1_000), solved(120, 1_500)],
             ),
-            ("unsolved".to_owned(), vec![None, None]),
-            ("not-run".to_owned(), vec![]),
+            (
+                "unsolved".to_owned(),
+                vec![SeedOutcome::Unsolved, SeedOutcome::NotRun],
+            ),
+            (
+                "not-run".to_owned(),
+                vec![SeedOutcome::NotRun, SeedOutcome::NotRun],
+            ),
         ];
         let mut pixels = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
         draw_on(
@@ -194,9 +229,16 @@ mod tests {
         let series = vec![
             (
                 "noise-0".to_owned(),
-                vec![Some((2_540, 28_220)), Some((2_739, 29_512)), None],
+                vec![
+                    solved(2_540, 28_220),
+                    SeedOutcome::NotRun,
+                    SeedOutcome::Unsolved,
+                ],
             ),
-            ("noise-1.0".to_owned(), vec![None, None]),
+            (
+                "noise-1.0".to_owned(),
+                vec![SeedOutcome::Unsolved, SeedOutcome::Unsolved],
+            ),
             ("not-run".to_owned(), vec![]),
         ];
         for text in [true, false] {
