@@ -8,7 +8,7 @@ use common::*;
 use huge_runtime::status::read_actor_statuses;
 use huge_runtime::{RunDir, SupervisorStatus};
 use std::process::{Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 #[test]
 fn a_short_multi_process_run_reaches_its_target_and_leaves_no_shared_memory_behind() {
@@ -267,10 +267,18 @@ fn killing_the_supervisor_leaves_no_actor_running() {
         .map(|s| s.header.pid)
         .collect();
     kill9(child.id());
+    let killed = Instant::now();
     child.wait().unwrap();
     wait_until(Duration::from_secs(5), "the actors to exit", || {
         pids.iter().all(|p| !alive(*p))
     });
+    // An orphan stops cleanly within ORPHAN_GRACE (1 s) and then exits regardless.
+    let gone = killed.elapsed();
+    eprintln!("the actors were gone {gone:?} after the supervisor's kill -9");
+    assert!(
+        gone < Duration::from_secs(2),
+        "the actors outlived their supervisor by {gone:?}"
+    );
 }
 
 #[test]
