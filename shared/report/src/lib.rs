@@ -15,6 +15,6 @@ mod summary;
 mod table;
 
 pub use metrics::{read_metrics, MetricsRow, MetricsWriter, METRICS_FILE, METRICS_HEADER};
-pub use plot::{fonts_available, plot_learning_curve, FONT};
+pub use plot::{compact, fonts_available, plot_learning_curve, FONT};
 pub use summary::{first_success, solved_at, solved_now, Summary, ToSuccess, SUMMARY_FILE};
 pub use table::{mean_std, results_table};

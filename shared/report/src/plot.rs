@@ -158,7 +158,7 @@ fn draw(rows: &[MetricsRow], title: &str, path: &Path, text: bool) -> Result<()>
 }
 
 /// Timesteps as `950`, `12k`, `1.5M`: full numbers crowd the x axis.
-fn compact(t: u64) -> String {
+pub fn compact(t: u64) -> String {
     match t {
         0..1_000 => t.to_string(),
         1_000..1_000_000 => trim(t as f64 / 1e3, "k"),

@@ -5,10 +5,10 @@
 use std::path::Path;
 
 use anyhow::{anyhow, Context, Result};
-use huge_report::{fonts_available, MetricsRow, FONT};
+use huge_report::{compact, fonts_available, MetricsRow, FONT};
 use plotters::prelude::*;
 
-use super::{compact, PALETTE};
+use super::PALETTE;
 
 const SIZE: (u32, u32) = (900, 800);
 /// At most this many points per curve: the union of every seed's evaluation timesteps, thinned.
@@ -271,11 +271,7 @@ mod tests {
         for text in [true, false] {
             let path = dir.path().join(format!("curve-{text}.png"));
             draw(&series, "test", &path, text && fonts_available()).unwrap();
-            let bytes = std::fs::read(&path).unwrap();
-            assert_eq!(&bytes[1..4], b"PNG");
-            let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
-            let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
-            assert_eq!((width, height), SIZE);
+            assert_eq!(crate::plot::png_size(&path), SIZE);
         }
     }
 }

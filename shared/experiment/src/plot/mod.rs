@@ -20,15 +20,13 @@ pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
 ];
-/// Timesteps as `950`, `12k`, `1.5M`.
-pub(crate) fn compact(t: u64) -> String {
-    let trim = |x: f64, unit: &str| {
-        let s = format!("{x:.1}");
-        format!("{}{unit}", s.strip_suffix(".0").unwrap_or(&s))
-    };
-    match t {
-        0..1_000 => t.to_string(),
-        1_000..1_000_000 => trim(t as f64 / 1e3, "k"),
-        _ => trim(t as f64 / 1e6, "M"),
-    }
+
+/// Reads a PNG's header: the file is a PNG of this width and height.
+#[cfg(test)]
+pub(crate) fn png_size(path: &std::path::Path) -> (u32, u32) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG", "{}", path.display());
+    let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+    let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+    (width, height)
 }

@@ -6,10 +6,10 @@
 use std::path::Path;
 
 use anyhow::{anyhow, Context, Result};
-use huge_report::{fonts_available, FONT};
+use huge_report::{compact, fonts_available, FONT};
 use plotters::prelude::*;
 
-use super::{compact, PALETTE};
+use super::PALETTE;
 
 const SIZE: (u32, u32) = (1000, 450);
 /// The x axis counts hundredths of a column (plotters formats only integer axes with key
@@ -244,11 +244,7 @@ mod tests {
         for text in [true, false] {
             let path = dir.path().join(format!("solved-{text}.png"));
             draw(&series, "test", &path, text && fonts_available()).unwrap();
-            let bytes = std::fs::read(&path).unwrap();
-            assert_eq!(&bytes[1..4], b"PNG");
-            let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
-            let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
-            assert_eq!((width, height), SIZE);
+            assert_eq!(crate::plot::png_size(&path), SIZE);
         }
     }
 }
