@@ -35,6 +35,8 @@
 //! under a plain `./huge bench` (no `HUGE_E2E=1`) it only says how to run it.
 
 mod common;
+#[path = "../tests/common/storm.rs"]
+mod storm;
 
 use huge_runtime::status::{process_memory, read_actor_statuses};
 use huge_runtime::{ActorStatus, RunDir};
@@ -461,19 +463,6 @@ fn grid_bench(root: &Path) {
     );
 }
 
-/// Restart policies loose enough for a storm of 20 faults in 15 s (the shipped ones fail a run
-/// whose actor dies a sixth time in a minute), a 2 s hang check for the stopped actors, and
-/// checkpoints every 2 s so that a killed learner loses little.
-const STORM_POLICIES: &[&str] = &[
-    "pipeline.rollout_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
-    "pipeline.learner_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
-    "pipeline.selector_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
-    "pipeline.labeller_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
-    "pipeline.hung_after_s=2",
-    "pipeline.checkpoint_every_s=2",
-];
-const VICTIMS: [&str; 4] = ["rollout-0", "learner", "selector", "labeller"];
-
 /// Runs one seed to the target or its budget, under `faults` faults when `faults > 0`; returns
 /// `(env steps, labels)` to the paper's evaluation's first success (None: not reached) and the
 /// restarts counted.
@@ -496,7 +485,7 @@ fn storm_run(dir: &Path, seed: u64, sets: &[String], faults: usize) -> (Option<(
         let started = Instant::now();
         while started.elapsed() < Duration::from_secs(120) {
             let s = read_actor_statuses(&run);
-            let ready = VICTIMS.iter().all(|v| s.contains_key(*v))
+            let ready = storm::VICTIMS.iter().all(|v| s.contains_key(*v))
                 && s.get("rollout-0")
                     .is_some_and(|r| counter(r, "episodes") >= 20);
             if ready || child.try_wait().ok().flatten().is_some() {
@@ -504,31 +493,11 @@ fn storm_run(dir: &Path, seed: u64, sets: &[String], faults: usize) -> (Option<(
             }
             std::thread::sleep(Duration::from_millis(200));
         }
-        // The tests' fixed pseudo-random walk over the actors, so a storm can be replayed.
-        let mut state: u64 = 0x2545_f491_4f6c_dd1d;
-        let mut hit: Vec<u32> = Vec::new();
-        while hit.len() < faults && child.try_wait().ok().flatten().is_none() {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            let victim = VICTIMS[(state % 4) as usize];
-            let Some(pid) = read_actor_statuses(&run).get(victim).map(|s| s.header.pid) else {
-                continue;
-            };
-            if hit.contains(&pid) || !huge_ipc::process_alive(pid) {
-                std::thread::sleep(Duration::from_millis(50));
-                continue;
-            }
-            let signal = if hit.len() % 5 == 4 {
-                libc::SIGSTOP
-            } else {
-                libc::SIGKILL
-            };
-            // SAFETY: kill(2) on an actor of the run this bench started.
-            unsafe { libc::kill(pid as i32, signal) };
-            hit.push(pid);
-            std::thread::sleep(Duration::from_millis(750));
-        }
+        storm::strike(
+            faults,
+            |victim| read_actor_statuses(&run).get(victim).map(|s| s.header.pid),
+            || child.try_wait().ok().flatten().is_none(),
+        );
     }
     let _ = child.wait();
     let summary: serde_json::Value = std::fs::read(dir.join("summary.json"))
@@ -560,7 +529,7 @@ fn storm_bench(root: &Path) {
         "run.timesteps=40000",
     ]
     .iter()
-    .chain(STORM_POLICIES)
+    .chain(storm::POLICIES)
     .map(|s| s.to_string())
     .collect();
     println!(

@@ -353,22 +353,6 @@ fn a_restarted_selector_trainer_has_every_synthetic_label_it_had() {
     assert!(ok, "{out}");
 }
 
-/// Restart policies loose enough for a storm: 20 faults in 15 s must not fail the run.
-const STORM_POLICIES: &[&str] = &[
-    "pipeline.rollout_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
-    "pipeline.learner_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
-    "pipeline.selector_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
-    "pipeline.labeller_restart={ when = \"on_failure\", max_restarts = 20, window_s = 60.0, backoff_s = 0.05 }",
-    "pipeline.hung_after_s=2",
-    // The storm is 15 s of a run of half a minute: at the shipped 30 s every killed learner
-    // would start from nothing. Scaled with the run, it loses at most 2 s of updates.
-    "pipeline.checkpoint_every_s=2",
-];
-
-/// The actors a storm picks from, in an order that visits each often (a fixed pseudo-random
-/// walk, so that a failure can be replayed).
-const VICTIMS: [&str; 4] = ["rollout-0", "learner", "selector", "labeller"];
-
 fn summary_u64(dir: &Path, key: &str) -> u64 {
     summary(dir)[key]
         .as_u64()
@@ -382,7 +366,7 @@ fn a_storm_of_twenty_kills_and_stops_leaves_the_run_paced_and_labelled_to_its_bu
     // (36,245 updates still owed at the end), and labels stalled while the selector trainer
     // came back without its comparisons.
     let budget = ["run.timesteps=20000", "run.stop_on_success=false"];
-    let overrides: Vec<&str> = budget.iter().chain(STORM_POLICIES).copied().collect();
+    let overrides: Vec<&str> = budget.iter().chain(storm::POLICIES).copied().collect();
     let (_quiet_t, quiet) = tempdir();
     let (ok, out) = wait_with_timeout(start_run(&quiet, &overrides), Duration::from_secs(300));
     assert!(ok, "{out}");
@@ -395,47 +379,33 @@ fn a_storm_of_twenty_kills_and_stops_leaves_the_run_paced_and_labelled_to_its_bu
         Duration::from_secs(60),
         "every actor's status",
         || {
-            VICTIMS
+            storm::VICTIMS
                 .iter()
                 .all(|v| dir.join(format!("status/{v}.json")).exists())
                 && counter(&dir, "rollout-0", "episodes") >= 20
         },
     );
-    let mut state: u64 = 0x2545_f491_4f6c_dd1d;
-    let mut faults: Vec<(String, u32)> = Vec::new();
-    while faults.len() < 20 {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        let victim = VICTIMS[(state % 4) as usize];
-        let pid = status(&dir, victim).header.pid;
-        if faults.iter().any(|(_, p)| *p == pid) || !alive(pid) {
-            // Not restarted yet: its predecessor already took a fault.
-            std::thread::sleep(Duration::from_millis(50));
-            continue;
-        }
-        let signal = if faults.len() % 5 == 4 {
-            libc::SIGSTOP
-        } else {
-            libc::SIGKILL
-        };
-        // SAFETY: kill(2) on an actor of the run this test started.
-        unsafe {
-            libc::kill(pid as i32, signal);
-        }
-        faults.push((victim.to_string(), pid));
-        std::thread::sleep(Duration::from_millis(750));
-        assert!(
-            run.try_wait().unwrap().is_none(),
-            "the run ended in the storm\n{}",
-            run_diagnostics(&dir)
-        );
-    }
+    let faults = storm::strike(
+        20,
+        |victim| {
+            read_actor_statuses(&RunDir::at(&dir))
+                .get(victim)
+                .map(|s| s.header.pid)
+        },
+        || {
+            assert!(
+                run.try_wait().unwrap().is_none(),
+                "the run ended in the storm\n{}",
+                run_diagnostics(&dir)
+            );
+            true
+        },
+    );
     let (ok, out) = wait_with_timeout(run, Duration::from_secs(300));
     assert!(ok, "{out}");
     assert!(summary(&dir).get("failure").is_none(), "{}", summary(&dir));
 
-    let restarts: u32 = VICTIMS.iter().map(|v| restarts_of(&dir, v)).sum();
+    let restarts: u32 = storm::VICTIMS.iter().map(|v| restarts_of(&dir, v)).sum();
     assert!(
         restarts as usize >= faults.len(),
         "{restarts} restarts for {faults:?}"

@@ -2,6 +2,8 @@
 //! real `huge` binary, wait with deadlines, read the actors' status files, kill on purpose.
 #![allow(dead_code)] // each test file uses its own part
 
+pub mod storm;
+
 use huge_runtime::status::read_actor_statuses;
 use huge_runtime::{ActorStatus, RunDir};
 use std::path::{Path, PathBuf};
