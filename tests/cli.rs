@@ -122,6 +122,30 @@ fn an_unknown_key_in_a_config_file_is_refused() {
 }
 
 #[test]
+fn a_query_strategy_that_does_not_exist_is_refused_naming_the_key_and_the_strategies() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = paper_config();
+    let (code, stderr) = huge(
+        &[
+            "check",
+            config.to_str().unwrap(),
+            "--set",
+            "labels.strategy=\"most_informative\"",
+        ],
+        dir.path(),
+    );
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("strategy")
+            && stderr.contains("most_informative")
+            && stderr.contains("random")
+            && stderr.contains("uncertain")
+            && stderr.matches("labels.strategy").count() == 1,
+        "{stderr}"
+    );
+}
+
+#[test]
 fn a_missing_config_file_is_named() {
     let dir = tempfile::tempdir().unwrap();
     let (code, stderr) = huge(&["check", "configs/missing.toml"], dir.path());

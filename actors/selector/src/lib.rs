@@ -391,13 +391,14 @@ mod tests {
         }
     }
 
-    /// The mean score gap |f(left) - f(right)| of 30 queries of `strategy`, by a selector
-    /// first trained on comparisons "closer to (0.5, 0.5)" along a diagonal walk.
-    fn mean_gap_of_queries(strategy: QueryStrategy) -> f32 {
+    /// A selector asking by `strategy` from the last `from_last_steps` states of one diagonal
+    /// walk of 41 states from (-0.5, -0.5) to (0.5, 0.5), first trained on 60 comparisons
+    /// "closer to (0.5, 0.5)" from that pool.
+    fn trained_on_a_walk(strategy: QueryStrategy, from_last_steps: usize) -> SelectorActor {
         let mut config = config();
         config.labels.strategy = strategy;
         config.selector.hidden = vec![32, 32];
-        config.labels.from_last_steps = 41;
+        config.labels.from_last_steps = from_last_steps;
         let torch_seeded = huge_learn::init_torch(0, 1);
         let mut a = SelectorActor::new(&config, 2, vec![0.5, 0.5], 1, 0).unwrap();
         drop(torch_seeded);
@@ -422,6 +423,13 @@ mod tests {
             a.on_label(&Label::new(q, answer));
         }
         a.train_round();
+        a
+    }
+
+    /// The mean score gap |f(left) - f(right)| of 30 queries of `strategy` from the whole walk.
+    fn mean_gap_of_queries(strategy: QueryStrategy) -> f32 {
+        let goal = [0.5f32, 0.5];
+        let mut a = trained_on_a_walk(strategy, 41);
         let queries = a.make_queries(30);
         let mut scores = Vec::new();
         let mut gap = 0.0;
@@ -442,6 +450,33 @@ mod tests {
             uncertain < 0.3 * random,
             "uncertain {uncertain}, random {random}"
         );
+    }
+
+    #[test]
+    fn uncertain_queries_are_other_pairs_than_random_ones_from_the_same_recent_states() {
+        // The pool is the walk's last 11 states: x = y from 0.25 to 0.5 in steps of 0.025.
+        let in_pool = |s: &[f32]| s[0] == s[1] && (0.25..=0.5).contains(&s[0]);
+        let pairs = |strategy| {
+            let mut a = trained_on_a_walk(strategy, 11);
+            let queries = a.make_queries(30);
+            for q in &queries {
+                assert!(
+                    in_pool(&q.left) && in_pool(&q.right),
+                    "{strategy:?} asked about {:?} and {:?}, outside the recent states",
+                    q.left,
+                    q.right
+                );
+            }
+            queries
+                .into_iter()
+                .map(|q| (q.left[0], q.right[0]))
+                .collect::<Vec<_>>()
+        };
+        let (random, uncertain) = (
+            pairs(QueryStrategy::Random),
+            pairs(QueryStrategy::Uncertain),
+        );
+        assert_ne!(random, uncertain, "the same 30 pairs by both strategies");
     }
 
     #[test]

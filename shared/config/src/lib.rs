@@ -801,6 +801,14 @@ impl RunConfig {
         let config: RunConfig = serde_path_to_error::deserialize(toml::Value::Table(table))
             .map_err(|e| {
                 let key = e.path().to_string();
+                let message = e.into_inner().to_string();
+                // toml names the key again on a line of its own; the error names it first.
+                let message = message
+                    .trim_end()
+                    .strip_suffix(&format!("in `{key}`"))
+                    .unwrap_or(&message)
+                    .trim_end()
+                    .to_owned();
                 ConfigError::Key {
                     file: file.to_owned(),
                     key: if key == "." {
@@ -808,7 +816,7 @@ impl RunConfig {
                     } else {
                         key
                     },
-                    message: e.into_inner().to_string(),
+                    message,
                 }
             })?;
         config
