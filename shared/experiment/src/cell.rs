@@ -1,7 +1,10 @@
 //! A cell on disk: whether it is finished, and the `huge run` command that makes it.
 
 use std::borrow::Cow;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+
+use huge_config::RunConfig;
 
 use crate::spec::Cell;
 
@@ -31,6 +34,34 @@ impl Cell {
         } else {
             CellState::Absent
         }
+    }
+
+    /// Why a finished cell's result is not this experiment's: it ran with another config than
+    /// the experiment resolves to now (a shipped config or an override changed since), named
+    /// by the keys that differ. Keys added since with the value the cell ran with do not count.
+    pub fn ran_with_another_config(&self) -> Option<String> {
+        let path = self.dir.join(CONFIG_FILE);
+        if !path.exists() {
+            // Nothing to check against (`huge run` always writes one).
+            return None;
+        }
+        let ran = match RunConfig::load(&path, &[]) {
+            Ok(ran) if ran == self.resolved => return None,
+            Ok(ran) => ran,
+            Err(e) => return Some(format!("its {CONFIG_FILE} does not load any more: {e}")),
+        };
+        let differences = config_differences(&ran, &self.resolved);
+        let shown: Vec<&str> = differences.iter().take(4).map(String::as_str).collect();
+        let more = differences.len().saturating_sub(shown.len());
+        Some(format!(
+            "it ran with {}{}",
+            shown.join(", "),
+            if more > 0 {
+                format!(" and {more} more")
+            } else {
+                String::new()
+            }
+        ))
     }
 
     /// The arguments of `huge` for this cell, paths shown relative to `cwd` when under it.
@@ -75,6 +106,49 @@ impl Cell {
             run = self.command_line(huge, cwd),
         )
     }
+}
+
+/// The resolved config `huge run` writes into its run directory.
+const CONFIG_FILE: &str = "config.toml";
+
+/// `key = what it ran with (now: what it would be)` for each key where `ran` and `now` differ.
+fn config_differences(ran: &RunConfig, now: &RunConfig) -> Vec<String> {
+    fn flatten(prefix: &str, value: &toml::Value, out: &mut BTreeMap<String, String>) {
+        match value {
+            toml::Value::Table(table) => {
+                for (key, v) in table {
+                    let path = if prefix.is_empty() {
+                        key.clone()
+                    } else {
+                        format!("{prefix}.{key}")
+                    };
+                    flatten(&path, v, out);
+                }
+            }
+            other => {
+                out.insert(prefix.to_owned(), other.to_string());
+            }
+        }
+    }
+    let table = |c: &RunConfig| {
+        let mut out = BTreeMap::new();
+        let value = toml::Value::try_from(c).expect("a validated config always serialises");
+        flatten("", &value, &mut out);
+        out
+    };
+    let (ran, now) = (table(ran), table(now));
+    let keys: BTreeSet<&String> = ran.keys().chain(now.keys()).collect();
+    let absent = "(absent)".to_owned();
+    keys.into_iter()
+        .filter(|k| ran.get(*k) != now.get(*k))
+        .map(|k| {
+            format!(
+                "{k} = {} (now: {})",
+                ran.get(k).unwrap_or(&absent),
+                now.get(k).unwrap_or(&absent)
+            )
+        })
+        .collect()
 }
 
 /// `path` relative to `cwd` when it lies under it (shorter commands), else as is.

@@ -39,7 +39,11 @@
 //! A cell is finished when its run directory has `summary.json` and `cell.done`, which the
 //! runner writes once `huge run` exits 0. Finished cells are never run again; a directory
 //! without the marker (a run killed halfway, or one that failed) is deleted and run again
-//! from scratch. Ctrl-C or a kill of the runner stops its children too (they get SIGTERM, stop
+//! from scratch. A finished cell counts only while its `config.toml` (the resolved config its
+//! `huge run` wrote) equals what the file resolves to now: one that ran with another config
+//! (a shipped config changed since) stops `huge experiment` before anything runs or is written
+//! (`--collect` and `--print-commands` too), naming the cell and the keys that differ;
+//! `--dry-run` marks it. Ctrl-C or a kill of the runner stops its children too (they get SIGTERM, stop
 //! cleanly, and get no marker); a `huge run` that exits 0 but says it was interrupted before
 //! its budget gets no marker either. `--jobs N` runs N cells at once; `<out>/.lock` (held by
 //! the runner and its children) refuses a second runner on the same grid, also while the
@@ -193,6 +197,9 @@ pub fn run_experiment(options: &ExperimentOptions, stdout: &mut dyn Write) -> Re
     }
     let grid = Grid::load(&options.file, options.out.as_deref())?;
     let cwd = std::env::current_dir().context("cannot read the current directory")?;
+    if options.mode != Mode::DryRun {
+        refuse_cells_of_another_config(&grid, &cwd)?;
+    }
     let mut outcome = Outcome {
         cells: grid.cells.len(),
         run: None,
@@ -254,6 +261,40 @@ pub fn run_experiment(options: &ExperimentOptions, stdout: &mut dyn Write) -> Re
     Ok(outcome)
 }
 
+/// Finished cells are kept only while they are this experiment's: one that ran with another
+/// config than the file resolves to now stops everything before anything runs or is written,
+/// so that a table never mixes two settings.
+fn refuse_cells_of_another_config(grid: &Grid, cwd: &std::path::Path) -> Result<()> {
+    let stale: Vec<String> = grid
+        .cells
+        .iter()
+        .filter(|c| c.state() == CellState::Finished)
+        .filter_map(|c| {
+            c.ran_with_another_config()
+                .map(|why| format!("{}: {why}", cell::shown(&c.dir, cwd).display()))
+        })
+        .collect();
+    if stale.is_empty() {
+        return Ok(());
+    }
+    bail!(
+        "{}: {} ran with another config than this file gives now, so {} not this \
+         experiment's; nothing was run or written. Move {} away to run {} again, or restore \
+         the config {} ran with:\n  {}",
+        cell::shown(&grid.file, cwd).display(),
+        plural(stale.len(), "finished cell"),
+        if stale.len() == 1 {
+            "its result is"
+        } else {
+            "their results are"
+        },
+        if stale.len() == 1 { "it" } else { "them" },
+        if stale.len() == 1 { "it" } else { "them" },
+        if stale.len() == 1 { "it" } else { "they" },
+        stale.join("\n  ")
+    )
+}
+
 fn plural(n: usize, what: &str) -> String {
     format!("{n} {what}{}", if n == 1 { "" } else { "s" })
 }
@@ -289,7 +330,14 @@ fn dry_run(
     let (mut todo, mut steps, mut known, mut known_s) = (0usize, 0u64, 0usize, 0.0f64);
     for (i, c) in grid.cells.iter().enumerate() {
         let state = c.state();
+        let another_config = (state == CellState::Finished)
+            .then(|| c.ran_with_another_config())
+            .flatten();
         let estimate = match (state, finished[i]) {
+            (CellState::Finished, _) if another_config.is_some() => format!(
+                "finished, but {} (move it away to run it again)",
+                another_config.unwrap_or_default()
+            ),
             (CellState::Finished, Some(w)) => format!("finished, took {}", runner::duration(w)),
             (CellState::Finished, None) => "finished".to_owned(),
             _ => {

@@ -96,6 +96,9 @@ pub struct Cell {
     pub horizon: usize,
     /// The run directory, `<out>/<benchmark>/<method>/s<seed>/` (absolute).
     pub dir: PathBuf,
+    /// The config the cell's `huge run` resolves to (its seed included): what a finished
+    /// cell's `config.toml` must equal to count as this experiment's.
+    pub resolved: RunConfig,
 }
 
 impl Cell {
@@ -274,7 +277,7 @@ impl Grid {
                 let config = match RunConfig::load(&bench.config, &overrides) {
                     Ok(c) => c,
                     Err(e) => {
-                        // toml's messages end with "\nin `key`\n": one line per refusal.
+                        // A message may span lines: one line per refusal.
                         let message = e.to_string();
                         let message = message.split_whitespace().collect::<Vec<_>>().join(" ");
                         refusals.push(format!(
@@ -298,6 +301,10 @@ impl Grid {
                             .join(&bench.name)
                             .join(&method.name)
                             .join(format!("s{seed}")),
+                        resolved: RunConfig {
+                            seed,
+                            ..config.clone()
+                        },
                     });
                 }
             }

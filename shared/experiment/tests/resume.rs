@@ -8,7 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::{alive, run, wait_for, Repo};
-use huge_experiment::{ExperimentOptions, Mode, CELL_DONE, RESULTS_CSV, RESULTS_MD};
+use huge_experiment::{ExperimentOptions, Grid, Mode, CELL_DONE, RESULTS_CSV, RESULTS_MD};
 
 /// One benchmark, two methods, three seeds: six cells, run in the order huge s1, s2, s3,
 /// gcsl s1, s2, s3.
@@ -238,6 +238,69 @@ fn a_cell_that_fails_gets_no_marker_the_others_finish_and_the_next_run_retries_o
     assert_eq!(runs["gcsl-2"], 2);
     assert_eq!(runs.values().sum::<usize>(), 7);
     assert!(cell_dir(&repo, "gcsl", 2).join(CELL_DONE).is_file());
+}
+
+#[test]
+fn a_finished_cell_that_ran_with_another_config_stops_the_grid_naming_the_cell_and_the_key() {
+    let repo = Repo::new();
+    let file = repo.experiment("grid", GRID);
+    run(&repo.options(&file, Mode::Run, 2)).0.unwrap();
+    // Each cell's config.toml as `huge run` writes it (the stand-in writes none).
+    let grid = Grid::load(&file, None).unwrap();
+    for cell in &grid.cells {
+        std::fs::write(cell.dir.join("config.toml"), cell.resolved.to_toml()).unwrap();
+    }
+    let report = run(&repo.options(&file, Mode::Run, 2))
+        .0
+        .unwrap()
+        .run
+        .unwrap();
+    assert_eq!((report.already_finished, report.finished_now), (6, 0));
+
+    // One cell ran before the shipped config's label period changed.
+    let stale = grid
+        .cells
+        .iter()
+        .find(|c| c.method == "gcsl" && c.seed == 2)
+        .unwrap();
+    let mut before = stale.resolved.clone();
+    before.labels.every_episodes += 1;
+    std::fs::write(stale.dir.join("config.toml"), before.to_toml()).unwrap();
+    let results = std::fs::read(repo.out("grid").join(RESULTS_CSV)).unwrap();
+    let key = format!(
+        "labels.every_episodes = {} (now: {})",
+        before.labels.every_episodes, stale.resolved.labels.every_episodes
+    );
+    for mode in [Mode::Run, Mode::Collect, Mode::PrintCommands] {
+        let err = format!("{:#}", run(&repo.options(&file, mode, 2)).0.unwrap_err());
+        assert!(
+            err.contains("1 finished cell ran with another config")
+                && err.contains("four_rooms/gcsl/s2")
+                && err.contains(&key)
+                && err.contains("nothing was run or written"),
+            "{mode:?}: {err}"
+        );
+    }
+    assert_eq!(repo.invocations().len(), 6, "a cell ran again");
+    assert_eq!(
+        std::fs::read(repo.out("grid").join(RESULTS_CSV)).unwrap(),
+        results,
+        "the results were rewritten"
+    );
+    // The listing shows it, and moving the cell away lets it run again.
+    let (_, listing) = run(&repo.options(&file, Mode::DryRun, 1));
+    let line = listing.lines().find(|l| l.contains("gcsl seed 2")).unwrap();
+    assert!(
+        line.contains(&key) && line.contains("move it away"),
+        "{line}"
+    );
+    std::fs::remove_dir_all(&stale.dir).unwrap();
+    let report = run(&repo.options(&file, Mode::Run, 2))
+        .0
+        .unwrap()
+        .run
+        .unwrap();
+    assert_eq!((report.already_finished, report.finished_now), (5, 1));
 }
 
 #[test]
