@@ -280,6 +280,24 @@ fn the_smoke_experiment_runs_its_grid_once_and_writes_its_tables() {
     let table = std::fs::read_to_string(out.join("results.md")).unwrap();
     assert!(table.contains("huge") && table.contains("gcsl"), "{table}");
     assert!(out.join("curve-four_rooms.png").is_file());
+    // Every cell records the commit its binary was built from.
+    let head = std::process::Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned());
+    for row in csv.lines().skip(1) {
+        let version = row.rsplit(',').next().unwrap();
+        match &head {
+            Some(commit) => assert!(
+                version == commit || version == format!("{commit}+modified"),
+                "built at {commit}, the cell says {version:?}: {row}"
+            ),
+            None => assert!(version.starts_with("unknown"), "{row}"),
+        }
+    }
     // Started again, a finished grid runs nothing and writes the same table.
     let summaries = || -> Vec<std::time::SystemTime> {
         ["huge/s0", "huge/s1", "gcsl/s0", "gcsl/s1"]

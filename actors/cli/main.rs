@@ -20,7 +20,7 @@ const SAME_INTERRUPT: std::time::Duration = std::time::Duration::from_millis(500
 #[derive(Parser)]
 #[command(
     name = "huge",
-    version,
+    version = concat!(env!("CARGO_PKG_VERSION"), ", code ", env!("HUGE_CODE_VERSION")),
     about = "HUGE: goal-reaching robots trained from cheap human comparisons"
 )]
 struct Cli {
@@ -258,6 +258,7 @@ enum Command {
 }
 
 fn main() {
+    huge_report::set_code_version(env!("HUGE_CODE_VERSION"));
     if let Err(e) = real_main() {
         eprintln!("error: {e:#}");
         std::process::exit(2);

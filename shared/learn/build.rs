@@ -1,7 +1,8 @@
 // Shared by every package whose binaries link libtorch (each lists torch-sys as a direct
-// dependency so that Cargo hands it DEP_TCH_LIBTORCH_LIB). torch-sys itself emits no rpath:
+// dependency so that Cargo hands it DEP_TCH_LIBTORCH_LIB; the `huge` binary's build script,
+// actors/cli/build.rs, calls this one). torch-sys itself emits no rpath:
 // without this, binaries would need LD_LIBRARY_PATH to start.
-fn main() {
+pub fn main() {
     println!("cargo:rerun-if-env-changed=LIBTORCH");
     if let Ok(lib) = std::env::var("DEP_TCH_LIBTORCH_LIB") {
         println!("cargo:rustc-link-arg=-Wl,-rpath,{lib}");

@@ -20,8 +20,9 @@ pub const RESULTS_MD: &str = "results.md";
 /// robust one's.
 /// `horizon_charged_steps` is the run's episodes times the horizon: its budget as the original
 /// counted it. `visited_cells`: goal-space cells of side `rollout.visit_cell` its training
-/// states entered (empty where not counted).
-pub const RESULTS_HEADER: &str = "benchmark,method,seed,solved,timesteps_to_solved,labels_to_solved,wall_s_to_solved,final_distance,best_distance,final_success,final_robust_success,env_steps,horizon_charged_steps,episodes,labels,wall_s,visited_cells";
+/// states entered (empty where not counted). `code_version`: the commit its binary was built
+/// from (empty where the run did not record it).
+pub const RESULTS_HEADER: &str = "benchmark,method,seed,solved,timesteps_to_solved,labels_to_solved,wall_s_to_solved,final_distance,best_distance,final_success,final_robust_success,env_steps,horizon_charged_steps,episodes,labels,wall_s,visited_cells,code_version";
 
 /// A finished cell, read back from its run directory.
 #[derive(Debug, Clone)]
@@ -105,7 +106,7 @@ pub fn results_csv(grid: &Grid, collected: &Collected) -> String {
         };
         let _ = writeln!(
             out,
-            "{},{},{},{},{t},{l},{w},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{t},{l},{w},{},{},{},{},{},{},{},{},{},{},{}",
             cell.benchmark,
             cell.method,
             cell.seed,
@@ -120,9 +121,32 @@ pub fn results_csv(grid: &Grid, collected: &Collected) -> String {
             s.labels,
             num(s.wall_s),
             s.visited_cells.map_or(String::new(), |c| c.to_string()),
+            s.code_version.as_deref().unwrap_or(""),
         );
     }
     out
+}
+
+/// "`a1b2c3` (12 cells), not recorded (4 cells)": the code the finished cells ran, in the
+/// order first met.
+fn code_versions(collected: &Collected) -> String {
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for r in &collected.results {
+        let version = r
+            .summary
+            .code_version
+            .as_deref()
+            .map_or("not recorded".to_owned(), |v| format!("`{v}`"));
+        match counts.iter_mut().find(|(v, _)| *v == version) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((version, 1)),
+        }
+    }
+    counts
+        .iter()
+        .map(|(v, n)| format!("{v} ({n} cell{})", if *n == 1 { "" } else { "s" }))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The median (the mean of the two middle values for an even count); `None` when empty.
@@ -184,6 +208,13 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
          two consecutive evaluations. Medians to solved are over the solved seeds.\n",
         shown_from_root(&grid.file, &grid.root).display()
     );
+    if !collected.results.is_empty() {
+        let _ = writeln!(
+            out,
+            "Code of the finished cells: {}.\n",
+            code_versions(collected)
+        );
+    }
     for bench in &grid.benchmarks {
         let _ = writeln!(
             out,

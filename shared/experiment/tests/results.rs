@@ -57,6 +57,14 @@ fn cell(dir: &Path, rows: &[MetricsRow], done: bool) {
     }
 }
 
+/// Records in a cell's summary the code its binary was built from, as `huge run` does.
+fn built_from(dir: &Path, version: &str) {
+    let path = dir.join("summary.json");
+    let mut summary = Summary::read(&path).unwrap();
+    summary.code_version = Some(version.to_owned());
+    summary.write(dir).unwrap();
+}
+
 #[test]
 fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
     let repo = Repo::new();
@@ -92,7 +100,11 @@ fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
         ],
         true,
     );
-    // b: seed 1 finished and not solved; seed 2 killed halfway (no marker); seed 3 never ran.
+    built_from(&dir("a", 1), "0123456789ab");
+    built_from(&dir("a", 2), "0123456789ab");
+    built_from(&dir("a", 3), "0123456789ab+modified");
+    // b: seed 1 finished and not solved (its code not recorded); seed 2 killed halfway (no
+    // marker); seed 3 never ran.
     cell(
         &dir("b", 1),
         &[row(0, 0, 0.0, 1.2), row(1000, 0, 0.0, 1.0)],
@@ -122,10 +134,10 @@ fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
             // solved, to solved (steps, labels, wall), final d, best d, final success,
             // final robust success, steps, horizon-charged steps (50 episodes x 70), episodes,
             // labels (the last row's), wall time (the summary's), cells visited.
-            "four_rooms,a,1,true,200,20,2,0.1,0.05,0.8,0.8,1000,3500,50,99,12,100",
-            "four_rooms,a,2,true,1000,90,10,0.2,0.2,1,1,1000,3500,50,90,12,100",
-            "four_rooms,a,3,false,,,,0.6,0.4,0.2,0.2,1000,3500,50,80,12,100",
-            "four_rooms,b,1,false,,,,1,1,0,0,1000,3500,50,0,12,100",
+            "four_rooms,a,1,true,200,20,2,0.1,0.05,0.8,0.8,1000,3500,50,99,12,100,0123456789ab",
+            "four_rooms,a,2,true,1000,90,10,0.2,0.2,1,1,1000,3500,50,90,12,100,0123456789ab",
+            "four_rooms,a,3,false,,,,0.6,0.4,0.2,0.2,1000,3500,50,80,12,100,0123456789ab+modified",
+            "four_rooms,b,1,false,,,,1,1,0,0,1000,3500,50,0,12,100,",
         ]
     );
 
@@ -151,6 +163,13 @@ fn results_csv_and_md_hold_the_numbers_of_the_run_directories() {
     );
     assert!(
         md.contains("## four_rooms\n\n`configs/four_rooms.toml`\n"),
+        "{md}"
+    );
+    assert!(
+        md.contains(
+            "Code of the finished cells: `0123456789ab` (2 cells), `0123456789ab+modified` \
+             (1 cell), not recorded (1 cell).\n"
+        ),
         "{md}"
     );
     assert!(

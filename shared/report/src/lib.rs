@@ -16,5 +16,8 @@ mod table;
 
 pub use metrics::{read_metrics, MetricsRow, MetricsWriter, METRICS_FILE, METRICS_HEADER};
 pub use plot::{compact, fonts_available, plot_learning_curve, FONT};
-pub use summary::{first_success, solved_at, solved_now, Summary, ToSuccess, SUMMARY_FILE};
+pub use summary::{
+    code_version, first_success, set_code_version, solved_at, solved_now, Summary, ToSuccess,
+    SUMMARY_FILE,
+};
 pub use table::{mean_std, results_table};

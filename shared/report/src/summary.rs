@@ -69,6 +69,23 @@ pub struct Summary {
     /// pipeline run, the most any one rollout worker saw); absent where not counted (PPO).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub visited_cells: Option<u64>,
+    /// The code the run's binary was built from ([`code_version`]); absent in runs of a
+    /// binary that did not say, and in runs made before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub code_version: Option<String>,
+}
+
+static CODE_VERSION: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Called once by the `huge` binary at its start with the version its build recorded (the
+/// git commit, `+modified` when the code differed from it); every summary then carries it.
+pub fn set_code_version(version: &str) {
+    let _ = CODE_VERSION.set(version.to_owned());
+}
+
+/// The version [`set_code_version`] was given, if any.
+pub fn code_version() -> Option<String> {
+    CODE_VERSION.get().cloned()
 }
 
 /// serde_json writes a NaN float as `null`; this reads it back.
@@ -150,6 +167,7 @@ impl Summary {
             paper_success: first_success(rows, success_threshold),
             failure: None,
             visited_cells: None,
+            code_version: code_version(),
         }
     }
 
