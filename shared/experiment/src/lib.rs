@@ -43,11 +43,11 @@
 //! `huge run` wrote) equals what the file resolves to now: one that ran with another config
 //! (a shipped config changed since) stops `huge experiment` before anything runs or is written
 //! (`--collect` and `--print-commands` too), naming the cell and the keys that differ;
-//! `--dry-run` marks it. Ctrl-C or a kill of the runner stops its children too (they get SIGTERM, stop
-//! cleanly, and get no marker); a `huge run` that exits 0 but says it was interrupted before
-//! its budget gets no marker either. `--jobs N` runs N cells at once; `<out>/.lock` (held by
-//! the runner and its children) refuses a second runner on the same grid, also while the
-//! cells of a killed one are still stopping.
+//! `--dry-run` marks it. Ctrl-C or a kill of the runner stops its children too (they get
+//! SIGTERM, stop cleanly, and get no marker); a `huge run` that exits 0 but says it was
+//! interrupted before its budget gets no marker either. `--jobs N` runs N cells at once;
+//! `<out>/.lock` (held by the runner and its children) refuses a second runner on the same
+//! grid, also while the cells of a killed one are still stopping.
 //!
 //! `--dry-run` lists every cell in order: its state, budget, estimated wall time (from the
 //! finished cells of the same benchmark and method) and command. `--print-commands` prints the
