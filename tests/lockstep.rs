@@ -486,6 +486,27 @@ fn a_selector_frozen_by_distance_asks_no_labels_once_exploration_got_that_close(
 }
 
 #[test]
+fn a_label_limit_is_the_most_a_run_asks_and_its_last_round_asks_what_is_left() {
+    let labels_with = |extra: &[&str]| {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = RunDir::create(&dir.path().join("limited")).unwrap();
+        let overrides: Vec<&str> = TINY.iter().chain(extra).copied().collect();
+        run_to_end(&config(&overrides), 0, &run_dir).summary.labels
+    };
+    let unlimited = labels_with(&[]);
+    // Rounds of 20 (the shipped size): 50 is two rounds and half of a third.
+    assert!(
+        unlimited > 50,
+        "{unlimited} labels: too few rounds to test a limit of 50"
+    );
+    assert_eq!(labels_with(&["labels.limit=50"]), 50);
+    assert_eq!(
+        labels_with(&["labels.limit=50", "run.algorithm=labelled_goal"]),
+        50
+    );
+}
+
+#[test]
 fn labelled_goal_spends_each_rounds_comparisons_on_one_knockout_for_the_next_frontier_goal() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = RunDir::create(&dir.path().join("labelled")).unwrap();

@@ -545,6 +545,54 @@ fn with_rounds_by_time_queries_are_asked_at_most_once_per_interval() {
 }
 
 #[test]
+fn a_label_limit_holds_across_a_restart_of_the_selector_trainer() {
+    let (_t, dir) = tempdir();
+    let mut run = start_run(
+        &dir,
+        &[
+            "run.timesteps=100000000",
+            "run.stop_on_success=false",
+            "labels.every_episodes=1",
+            "labels.limit=50",
+        ],
+    );
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(120),
+        "the first rounds",
+        || dir.join("status/selector.json").exists() && counter(&dir, "selector", "queries") >= 20,
+    );
+    // A restarted trainer counts on from its predecessor's queries, not from zero.
+    kill9(status(&dir, "selector").header.pid);
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(120),
+        "the limit spent by the new trainer",
+        || {
+            status(&dir, "selector").header.incarnation >= 1
+                && counter(&dir, "selector", "queries") >= 50
+        },
+    );
+    let episodes = counter(&dir, "rollout-0", "episodes");
+    wait_on_run(
+        &mut run,
+        &dir,
+        Duration::from_secs(120),
+        "20 more episodes",
+        || counter(&dir, "rollout-0", "episodes") >= episodes + 20,
+    );
+    interrupt(run.id());
+    let (ok, out) = wait_with_timeout(run, Duration::from_secs(60));
+    assert!(ok, "{out}");
+    assert_eq!(counter(&dir, "selector", "queries"), 50, "{out}");
+    let answered = counter(&dir, "labeller", "labels");
+    assert!(answered <= 50, "the labeller answered {answered} queries");
+    assert!(summary(&dir)["labels"].as_u64().unwrap() <= 50, "{out}");
+}
+
+#[test]
 fn bc_plus_huge_in_the_pipeline_evaluates_the_pretrained_policy_before_any_episode() {
     let (_t, dir) = tempdir();
     let demos = dir.with_extension("demos.safetensors");

@@ -170,8 +170,13 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
                 ids.retain(|id| *id != label.query.id);
             }
         }
-        if schedule.label_every.is_some() && round.is_none() && clock.begin() {
-            let asked = selector.make_queries(schedule.labels_per_round);
+        let left = schedule.queries_in_round(rt.status.queries);
+        if schedule.label_every.is_some() && round.is_none() && left > 0 && clock.begin() {
+            let asked = selector.make_queries(left);
+            // Counted and written down before they go out: a trainer killed in between must
+            // not ask them again against `labels.limit`.
+            rt.status.queries += asked.len() as u64;
+            rt.beat_now()?;
             let mut ids = Vec::with_capacity(asked.len());
             for q in &asked {
                 match queries.publish(q) {
@@ -181,7 +186,6 @@ pub fn run(config: &RunConfig, rt: &mut ActorRuntime<SelectorStatus>) -> Result<
                     Err(e) => return Err(e.into()),
                 }
             }
-            rt.status.queries += ids.len() as u64;
             round = Some((Instant::now(), ids));
         }
         // The round ends when every query is answered or the rest expired.

@@ -119,6 +119,8 @@ pub fn run_lockstep(
     let labelled_goal = config.run.algorithm == Algorithm::LabelledGoal;
     // Comparisons spent on labelled_goal's picks (HUGE's are the selector's counts).
     let mut picked_labels = 0u64;
+    // Queries asked so far, against `labels.limit`.
+    let mut asked = 0u64;
     let mut interrupted = false;
     let mut last_eval_episode = 0;
     while charged < episodes_budget {
@@ -147,23 +149,27 @@ pub fn run_lockstep(
         }
 
         // 3. A label round: queries, answers, Bradley-Terry training, new selector weights
-        //    (none once frozen, for the E.16 ablation).
+        //    (none once frozen, for the E.16 ablation, or once `labels.limit` is spent).
         let frozen = config
             .labels
             .freeze_below_distance
             .is_some_and(|d| rollout.best_explored_distance() < d);
-        if schedule.label_round_after(episode) && !frozen && labelled_goal {
+        let queries = schedule.queries_in_round(asked);
+        let round = schedule.label_round_after(episode) && !frozen && queries > 0;
+        if round && labelled_goal {
             // labelled_goal: the round's comparisons pick the next frontier goal itself.
-            let candidates = rollout.draw_candidate_states(schedule.labels_per_round + 1);
+            let candidates = rollout.draw_candidate_states(queries + 1);
             if !candidates.is_empty() {
                 let pick = labeller.pick_closest(&candidates, &final_goal);
                 picked_labels += candidates.len() as u64 - 1;
+                asked += candidates.len() as u64 - 1;
                 rollout.set_labelled_goal(&candidates[pick]);
             }
-        } else if schedule.label_round_after(episode) && !frozen {
-            for query in selector.make_queries(schedule.labels_per_round) {
+        } else if round {
+            for query in selector.make_queries(queries) {
                 let label = labeller.answer(&query);
                 selector.on_label(&label);
+                asked += 1;
             }
             let stats = selector.train_round();
             tracing::debug!(episode, loss = stats.loss, accuracy = ?stats.validation_accuracy, "selector round");

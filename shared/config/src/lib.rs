@@ -562,6 +562,11 @@ pub struct LabelConfig {
     /// the doors at 1.104, 0.679 and 0.255 from the goal).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub freeze_below_distance: Option<f32>,
+    /// At most this many queries in the whole run (a budget of people's answers): a round
+    /// asks what is left of it, and once it is spent no round comes (the selector keeps the
+    /// weights it has). Absent: no limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limit: Option<usize>,
     /// `strategy = "uncertain"`: candidate pairs drawn per query asked.
     #[serde(default = "candidate_pairs_default")]
     pub candidate_pairs: usize,

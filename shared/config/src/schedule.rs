@@ -18,6 +18,8 @@ pub struct Schedule {
     /// `None` when the algorithm asks for no labels.
     pub label_every: Option<u64>,
     pub labels_per_round: usize,
+    /// Queries the whole run may ask (`labels.limit`); `None`: no limit.
+    pub label_limit: Option<u64>,
     /// An evaluation after every `eval_every`-th episode (and one before the first).
     pub eval_every: u64,
     pub checkpoint_every: u64,
@@ -41,6 +43,7 @@ impl Schedule {
                 .learns_from_labels()
                 .then_some(config.labels.every_episodes as u64),
             labels_per_round: config.labels.per_round,
+            label_limit: config.labels.limit.map(|l| l as u64),
             eval_every: config.eval.every_episodes as u64,
             checkpoint_every: config.runtime.checkpoint_every_episodes as u64,
             goal_every: r.goal_every as u64,
@@ -88,6 +91,16 @@ impl Schedule {
     pub fn label_round_after(&self, episode: u64) -> bool {
         self.label_every
             .is_some_and(|every| episode > self.random_episodes && episode % every.max(1) == 0)
+    }
+
+    /// Queries a round asks once `asked` were asked in the run: `labels.per_round`, or what
+    /// is left of `labels.limit` (0: no round).
+    pub fn queries_in_round(&self, asked: u64) -> usize {
+        let left = self
+            .label_limit
+            .map_or(u64::MAX, |limit| limit.saturating_sub(asked));
+        self.labels_per_round
+            .min(left.try_into().unwrap_or(usize::MAX))
     }
 
     /// An evaluation follows once `episodes` episodes have been run (0: before the first).

@@ -561,3 +561,23 @@ fn a_refusal_names_the_file_the_key_the_value_and_what_is_allowed() {
          <= 65536 (the largest minibatch), got 100000000000"
     );
 }
+
+#[test]
+fn a_label_limit_shortens_the_round_that_reaches_it_and_then_asks_for_none() {
+    let limited = parse(&paper_config(), &["labels.limit=50"]).unwrap();
+    let schedule = Schedule::of(&limited);
+    // Rounds of 20: 20, 20, then the 10 left, then none.
+    assert_eq!(schedule.queries_in_round(0), 20);
+    assert_eq!(schedule.queries_in_round(40), 10);
+    assert_eq!(schedule.queries_in_round(50), 0);
+    assert_eq!(schedule.queries_in_round(70), 0);
+    let unlimited = Schedule::of(&parse(&paper_config(), &[]).unwrap());
+    assert_eq!(unlimited.queries_in_round(1_000_000), 20);
+    let err = parse(&paper_config(), &["labels.limit=0"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("labels.limit") && err.contains(">= 1"),
+        "{err}"
+    );
+}

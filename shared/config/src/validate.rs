@@ -449,6 +449,9 @@ impl RunConfig {
         if let Some(d) = b.freeze_below_distance {
             real32("labels.freeze_below_distance", d, Low::Above(0.0), None)?;
         }
+        if let Some(limit) = b.limit {
+            count("labels.limit", limit, 1, None)?;
+        }
         count(
             "labels.candidate_pairs",
             b.candidate_pairs,

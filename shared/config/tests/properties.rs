@@ -141,6 +141,7 @@ fn keys() -> Vec<(&'static str, Bounds)> {
         ("labels.every_episodes", int(1, ANY)),
         // 0 is refused for the shipped configs' HUGE, which learns from labels (gcsl may ask none).
         ("labels.per_round", int(1, MAX_QUERIES_PER_ROUND as i64)),
+        ("labels.limit", int(1, ANY)),
         ("labels.from_last_trajectories", int(1, kept)),
         ("labels.from_last_steps", int(1, ANY)),
         ("labels.noise_std", single(closed(0.0, F32))),
