@@ -161,6 +161,29 @@ fn the_shipped_config_checks_ok() {
 }
 
 #[test]
+fn huge_check_says_how_many_labels_a_run_asks_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = paper_config();
+    let config = config.to_str().unwrap();
+    let (code, stdout, stderr) = huge_with_stdout(&["check", config], dir.path());
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("labels: 20 every 5 episodes)"), "{stdout}");
+    let (code, stdout, stderr) =
+        huge_with_stdout(&["check", config, "--set", "labels.limit=100"], dir.path());
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("labels: 20 every 5 episodes, at most 100 in all)"),
+        "{stdout}"
+    );
+    let (code, stdout, stderr) = huge_with_stdout(
+        &["check", config, "--set", "run.algorithm=gcsl"],
+        dir.path(),
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(!stdout.contains("labels:"), "GCSL asks for none: {stdout}");
+}
+
+#[test]
 fn a_run_without_a_summary_is_reported_from_its_metrics_and_config() {
     // What a run stopped hard leaves behind: the resolved config and the metrics rows.
     let dir = tempfile::tempdir().unwrap();

@@ -488,8 +488,20 @@ fn real_main() -> Result<()> {
         }
         Command::Check { config, overrides } => {
             let c = RunConfig::load(&config, &overrides)?;
+            let labels = if c.run.algorithm.learns_from_labels() {
+                format!(
+                    "; labels: {} every {} episodes{}",
+                    c.labels.per_round,
+                    c.labels.every_episodes,
+                    c.labels
+                        .limit
+                        .map_or(String::new(), |l| format!(", at most {l} in all"))
+                )
+            } else {
+                String::new()
+            };
             println!(
-                "{}: ok ({} on {}, {} timesteps; uses {})",
+                "{}: ok ({} on {}, {} timesteps; uses {}{labels})",
                 config.display(),
                 c.run.algorithm.name(),
                 c.env.name(),
