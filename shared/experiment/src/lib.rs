@@ -277,25 +277,23 @@ fn refuse_cells_of_another_config(grid: &Grid, cwd: &std::path::Path) -> Result<
     if stale.is_empty() {
         return Ok(());
     }
+    let (results, them, they) = if stale.len() == 1 {
+        ("its result is", "it", "it")
+    } else {
+        ("their results are", "them", "they")
+    };
     bail!(
-        "{}: {} ran with another config than this file gives now, so {} not this \
-         experiment's; nothing was run or written. Move {} away to run {} again, or restore \
-         the config {} ran with:\n  {}",
+        "{}: {} ran with another config than this file gives now, so {results} not this \
+         experiment's; nothing was run or written. Move {them} away to run {them} again, or \
+         restore the config {they} ran with:\n  {}",
         cell::shown(&grid.file, cwd).display(),
         plural(stale.len(), "finished cell"),
-        if stale.len() == 1 {
-            "its result is"
-        } else {
-            "their results are"
-        },
-        if stale.len() == 1 { "it" } else { "them" },
-        if stale.len() == 1 { "it" } else { "them" },
-        if stale.len() == 1 { "it" } else { "they" },
         stale.join("\n  ")
     )
 }
 
-fn plural(n: usize, what: &str) -> String {
+/// `1 cell`, `4 cells`.
+pub(crate) fn plural(n: usize, what: &str) -> String {
     format!("{n} {what}{}", if n == 1 { "" } else { "s" })
 }
 
@@ -333,13 +331,14 @@ fn dry_run(
         let another_config = (state == CellState::Finished)
             .then(|| c.ran_with_another_config())
             .flatten();
-        let estimate = match (state, finished[i]) {
-            (CellState::Finished, _) if another_config.is_some() => format!(
-                "finished, but {} (move it away to run it again)",
-                another_config.unwrap_or_default()
-            ),
-            (CellState::Finished, Some(w)) => format!("finished, took {}", runner::duration(w)),
-            (CellState::Finished, None) => "finished".to_owned(),
+        let estimate = match (state, finished[i], another_config) {
+            (CellState::Finished, _, Some(why)) => {
+                format!("finished, but {why} (move it away to run it again)")
+            }
+            (CellState::Finished, Some(w), None) => {
+                format!("finished, took {}", runner::duration(w))
+            }
+            (CellState::Finished, None, None) => "finished".to_owned(),
             _ => {
                 let peers: Vec<f64> = grid
                     .cells
@@ -349,7 +348,7 @@ fn dry_run(
                     .filter_map(|(_, w)| *w)
                     .collect();
                 todo += 1;
-                steps += c.budget;
+                steps += c.budget();
                 let left = if state == CellState::Partial {
                     "to run again (unfinished directory)"
                 } else {
@@ -379,7 +378,7 @@ fn dry_run(
             c.benchmark,
             c.method,
             c.seed,
-            c.budget
+            c.budget()
         )?;
         writeln!(out, "    {}", c.command_line(huge, cwd))?;
     }

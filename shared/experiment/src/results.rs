@@ -116,7 +116,7 @@ pub fn results_csv(grid: &Grid, collected: &Collected) -> String {
             num(s.final_eval_success),
             num(s.final_robust_success),
             s.timesteps,
-            s.episodes * cell.horizon as u64,
+            s.episodes * cell.horizon() as u64,
             s.episodes,
             s.labels,
             num(s.wall_s),
@@ -144,7 +144,7 @@ fn code_versions(collected: &Collected) -> String {
     }
     counts
         .iter()
-        .map(|(v, n)| format!("{v} ({n} cell{})", if *n == 1 { "" } else { "s" }))
+        .map(|(v, n)| format!("{v} ({})", crate::plural(*n, "cell")))
         .collect::<Vec<_>>()
         .join(", ")
 }
@@ -239,7 +239,7 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
                 .collect();
             let n = runs.len();
             let absent = cells.len() - n;
-            let mut budgets: Vec<u64> = cells.iter().map(|&i| grid.cells[i].budget).collect();
+            let mut budgets: Vec<u64> = cells.iter().map(|&i| grid.cells[i].budget()).collect();
             budgets.dedup();
             let budget = budgets
                 .iter()
@@ -255,7 +255,7 @@ pub fn results_markdown(grid: &Grid, collected: &Collected) -> String {
             // What the runs spent as the original counted it: a full horizon per episode.
             let charged: Vec<f64> = runs
                 .iter()
-                .map(|r| (r.summary.episodes * grid.cells[r.cell].horizon as u64) as f64)
+                .map(|r| (r.summary.episodes * grid.cells[r.cell].horizon() as u64) as f64)
                 .collect();
             let charged = median(&charged).map_or("-".to_owned(), |m| format!("{m:.0} (median)"));
             let final_d: Vec<f64> = runs

@@ -90,10 +90,6 @@ pub struct Cell {
     /// `run.timesteps=<budget>`, the method's.
     pub overrides: Vec<String>,
     pub lockstep: bool,
-    /// `run.timesteps` of the cell's config once every override is applied.
-    pub budget: u64,
-    /// `rollout.horizon` of the cell's config: what the original charges per episode.
-    pub horizon: usize,
     /// The run directory, `<out>/<benchmark>/<method>/s<seed>/` (absolute).
     pub dir: PathBuf,
     /// The config the cell's `huge run` resolves to (its seed included): what a finished
@@ -102,6 +98,16 @@ pub struct Cell {
 }
 
 impl Cell {
+    /// `run.timesteps` of the cell's config once every override is applied.
+    pub fn budget(&self) -> u64 {
+        self.resolved.run.timesteps
+    }
+
+    /// `rollout.horizon` of the cell's config: what the original charges per episode.
+    pub fn horizon(&self) -> usize {
+        self.resolved.rollout.horizon
+    }
+
     /// `benchmark/method/s<seed>`, as progress lines and messages show a cell.
     pub fn id(&self) -> String {
         format!("{}/{}/s{}", self.benchmark, self.method, self.seed)
@@ -295,8 +301,6 @@ impl Grid {
                         config: bench.config.clone(),
                         overrides: overrides.clone(),
                         lockstep: method.lockstep.unwrap_or(spec.lockstep),
-                        budget: config.run.timesteps,
-                        horizon: config.rollout.horizon,
                         dir: out
                             .join(&bench.name)
                             .join(&method.name)

@@ -43,7 +43,7 @@ fn d10_is_six_benchmarks_ten_methods_and_four_seeds_at_the_configs_own_budgets()
     assert_eq!(grid.cells.len(), 6 * 10 * 4);
     for cell in &grid.cells {
         let own = RunConfig::load(&cell.config, &[]).unwrap();
-        assert_eq!(cell.budget, own.run.timesteps, "{}", cell.id());
+        assert_eq!(cell.budget(), own.run.timesteps, "{}", cell.id());
         // The table is the distance at the end of the budget.
         let config = RunConfig::load(&cell.config, &cell.overrides).unwrap();
         assert!(!config.run.stop_on_success, "{}", cell.id());
@@ -103,7 +103,7 @@ fn every_shipped_experiment_file_loads_and_every_cell_config_validates() {
         for cell in &grid.cells {
             let config = RunConfig::load(&cell.config, &cell.overrides)
                 .unwrap_or_else(|e| panic!("{} {}: {e:#}", file.display(), cell.id()));
-            assert_eq!(config.run.timesteps, cell.budget, "{}", cell.id());
+            assert_eq!(config.run.timesteps, cell.budget(), "{}", cell.id());
             if let Some(demos) = &config.run.demos {
                 assert!(
                     repo().join(demos).is_file(),
