@@ -9,11 +9,13 @@
 //! actor writes into its status file at every heartbeat) and the size of the run's
 //! shared-memory files in /dev/shm (largest seen).
 //!
-//! `./huge bench --e2e -- --solve [--set KEY=VALUE ...]` measures instead the wall-clock time
-//! to success on Four Rooms (`configs/four_rooms.toml`, stop at the first evaluation with
-//! success >= 0.9), multi-process against lockstep, one after the other (each with the
-//! machine to itself, as far as this bench is concerned). The `--set`s go to both runs;
-//! `--only multi-process` (or `--only lockstep`) runs one of them.
+//! `./huge bench --e2e -- --solve [--benchmark NAME ...] [--set KEY=VALUE ...]` measures instead
+//! the wall-clock time to success (the shipped config's `run.stop_on_success`: solved by the
+//! robust evaluation), seed 0, on Four Rooms or on each `--benchmark` (`all`: the six),
+//! multi-process against lockstep, one after the other (each with the machine to itself, as
+//! far as this bench is concerned). The `--set`s go to every run; `--only multi-process` (or
+//! `--only lockstep`) runs one of the two. A run unsolved after `HUGE_E2E_SOLVE_TIMEOUT_S`
+//! (default 1800) is stopped as Ctrl-C would and reported as it stood.
 //!
 //! `./huge bench --e2e -- --grid` measures a grid's throughput, cells per hour: the same four
 //! Four Rooms cells (seeds 0-3, the shipped config, a fixed budget of `HUGE_E2E_GRID_STEPS` env
@@ -46,6 +48,16 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const HUGE: &str = env!("CARGO_BIN_EXE_huge");
+
+/// The shipped benchmarks, `configs/<name>.toml`.
+const ALL_BENCHMARKS: [&str; 6] = [
+    "four_rooms",
+    "maze",
+    "pusher",
+    "block_stacking",
+    "bandu",
+    "kitchen",
+];
 
 fn config(name: &str) -> String {
     format!("{}/configs/{name}.toml", env!("CARGO_MANIFEST_DIR"))
@@ -291,41 +303,61 @@ fn rate_run(
     Some(steps)
 }
 
-/// Wall time to success of one Four Rooms run, from its summary.json.
-fn solve_run(root: &Path, lockstep: bool, sets: &[String], timeout: Duration) -> String {
-    let dir = root.join(if lockstep {
-        "solve-lockstep"
-    } else {
-        "solve-mp"
-    });
+/// Wall time to success of one run of `configs/<benchmark>.toml`, from its summary.json; a run
+/// still unsolved at `timeout` is stopped as Ctrl-C would and reported as it stood.
+fn solve_run(
+    root: &Path,
+    benchmark: &str,
+    lockstep: bool,
+    sets: &[String],
+    timeout: Duration,
+) -> String {
+    let driver = if lockstep { "lockstep" } else { "mp" };
+    let dir = root.join(format!("solve-{benchmark}-{driver}"));
     let started = Instant::now();
-    let mut child = start(&config("four_rooms"), &dir, sets, lockstep);
-    loop {
+    let mut child = start(&config(benchmark), &dir, sets, lockstep);
+    let stopped_by_bench = loop {
         if let Some(status) = child.try_wait().ok().flatten() {
-            let wall = started.elapsed().as_secs_f64();
-            let summary: serde_json::Value = std::fs::read(dir.join("summary.json"))
-                .ok()
-                .and_then(|b| serde_json::from_slice(&b).ok())
-                .unwrap_or_default();
-            let to = &summary["solved"];
-            return if to.is_object() {
-                format!(
-                    "solved: {:.0} s to success by the run's clock ({} env steps, {} episodes, \
-                     {} labels); process wall {wall:.0} s ({status})",
-                    to["wall_s"].as_f64().unwrap_or(f64::NAN),
-                    to["timesteps"],
-                    to["episodes"],
-                    to["labels"]
-                )
-            } else {
-                format!("not solved within its budget; process wall {wall:.0} s ({status})")
-            };
+            break format!("{status}");
         }
         if started.elapsed() > timeout {
             stop(child, Duration::from_secs(60));
-            return format!("not solved within the bench's {timeout:?} timeout");
+            break format!(
+                "stopped by the bench at its {} s timeout",
+                timeout.as_secs()
+            );
         }
         std::thread::sleep(Duration::from_millis(500));
+    };
+    let wall = started.elapsed().as_secs_f64();
+    let summary: serde_json::Value = std::fs::read(dir.join("summary.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+        .unwrap_or_default();
+    let to = &summary["solved"];
+    if to.is_object() {
+        format!(
+            "solved: {:.0} s to success by the run's clock ({} env steps, {} episodes, \
+             {} labels); process wall {wall:.0} s ({stopped_by_bench})",
+            to["wall_s"].as_f64().unwrap_or(f64::NAN),
+            to["timesteps"],
+            to["episodes"],
+            to["labels"]
+        )
+    } else if summary.is_object() {
+        format!(
+            "not solved; at the end {} env steps, {} episodes, {} labels, robust success {}, \
+             paper evaluation's success {} at distance {}; process wall {wall:.0} s \
+             ({stopped_by_bench})",
+            summary["timesteps"],
+            summary["episodes"],
+            summary["labels"],
+            summary["final_robust_success"],
+            summary["final_eval_success"],
+            summary["final_eval_distance"]
+        )
+    } else {
+        format!("not solved and no summary.json; process wall {wall:.0} s ({stopped_by_bench})")
     }
 }
 
@@ -658,23 +690,49 @@ fn main() {
                 .and_then(|s| s.parse().ok())
                 .unwrap_or(1800),
         );
-        println!("Four Rooms to success, --set {sets:?}:");
+        // `--benchmark NAME` (repeatable; `all`: the six): which configs/NAME.toml to solve.
+        let mut benchmarks: Vec<String> = args
+            .windows(2)
+            .filter(|w| w[0] == "--benchmark")
+            .map(|w| w[1].clone())
+            .collect();
+        if benchmarks.is_empty() {
+            benchmarks.push("four_rooms".into());
+        }
+        if benchmarks.iter().any(|b| b == "all") {
+            benchmarks = ALL_BENCHMARKS.iter().map(|b| b.to_string()).collect();
+        }
+        if let Some(unknown) = benchmarks.iter().find(|b| !Path::new(&config(b)).is_file()) {
+            eprintln!(
+                "e2e --solve: no benchmark `{unknown}` (no {}); the shipped ones: {}, or all",
+                config(unknown),
+                ALL_BENCHMARKS.join(", ")
+            );
+            std::process::exit(2);
+        }
         // `--only multi-process` or `--only lockstep`: one of the two (the paper networks take
         // long in lockstep).
         let only = args
             .windows(2)
             .find(|w| w[0] == "--only")
             .map(|w| w[1].clone());
-        for lockstep in [false, true] {
-            let what = if lockstep {
-                "lockstep"
-            } else {
-                "multi-process"
-            };
-            if only.as_deref().is_some_and(|o| o != what) {
-                continue;
+        for benchmark in &benchmarks {
+            println!(
+                "{benchmark} to success, --set {sets:?}, at most {} s a run:",
+                timeout.as_secs()
+            );
+            for lockstep in [false, true] {
+                let what = if lockstep {
+                    "lockstep"
+                } else {
+                    "multi-process"
+                };
+                if only.as_deref().is_some_and(|o| o != what) {
+                    continue;
+                }
+                let result = solve_run(&root, benchmark, lockstep, &sets, timeout);
+                println!("  {what}: {result}");
             }
-            println!("  {what}: {}", solve_run(&root, lockstep, &sets, timeout));
         }
         println!("e2e done on {}", machine());
         return;
