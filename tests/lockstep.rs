@@ -569,7 +569,7 @@ fn a_run_that_keeps_its_selectors_history_gets_one_map_per_kept_point() {
 }
 
 #[test]
-fn a_lockstep_run_saves_its_replay_buffer_and_huge_inspect_reads_it() {
+fn a_lockstep_run_saves_its_replay_buffer_and_huge_inspect_reads_it_with_the_comparisons_asked() {
     let dir = tempfile::tempdir().unwrap();
     let run_dir = RunDir::create(&dir.path().join("inspect")).unwrap();
     let outcome = run_to_end(&config(TINY), 0, &run_dir);
@@ -584,5 +584,15 @@ fn a_lockstep_run_saves_its_replay_buffer_and_huge_inspect_reads_it() {
     assert_eq!(
         inspection.best_state.iter().sum::<usize>(),
         inspection.trajectories
+    );
+    // The synthetic labeller stores both oracle distances of every comparison it answers.
+    assert!(outcome.summary.labels > 0);
+    let queries = inspection
+        .queries
+        .expect("comparisons read from labels.sqlite");
+    assert_eq!(queries.comparisons as u64, outcome.summary.labels);
+    assert!(
+        queries.quartiles[0] <= queries.quartiles[1]
+            && queries.quartiles[1] <= queries.quartiles[2]
     );
 }

@@ -43,6 +43,40 @@ pub struct ReplayInspection {
     /// How the saved goal selector would choose frontier goals from the newest trajectories
     /// (HUGE runs with a selector checkpoint; `None` otherwise).
     pub frontier: Option<FrontierSelection>,
+    /// How far apart the oracle put the two states of each comparison the run asked
+    /// (`labels.sqlite`; `None` when it has none with oracle distances).
+    pub queries: Option<QueryGaps>,
+}
+
+/// The oracle's distance gap |d(left) - d(right)| over a run's comparisons. A query strategy
+/// that asks about near ties (pairs the oracle barely orders) teaches the selector little
+/// about which frontier state is further along: this says whether it does.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QueryGaps {
+    pub comparisons: usize,
+    /// The gap's 25th, 50th and 75th percentiles.
+    pub quartiles: [f32; 3],
+    /// Below this gap a pair counts as a near tie: 5 % of the start's distance to the goal.
+    pub tie_gap: f32,
+    pub near_ties: usize,
+}
+
+/// Gaps of the `(oracle_left, oracle_right)` pairs; `None` for no pairs.
+pub fn query_gaps(pairs: &[(f32, f32)], start_distance: f32) -> Option<QueryGaps> {
+    if pairs.is_empty() {
+        return None;
+    }
+    let mut gaps: Vec<f32> = pairs.iter().map(|(l, r)| (l - r).abs()).collect();
+    gaps.sort_by(f32::total_cmp);
+    // Nearest rank: the smallest gap with at least q of them at or below it.
+    let rank = |q: f32| gaps[((q * gaps.len() as f32).ceil() as usize).clamp(1, gaps.len()) - 1];
+    let tie_gap = 0.05 * start_distance;
+    Some(QueryGaps {
+        comparisons: gaps.len(),
+        quartiles: [rank(0.25), rank(0.5), rank(0.75)],
+        tie_gap,
+        near_ties: gaps.iter().filter(|&&g| g < tie_gap).count(),
+    })
 }
 
 /// The frontier-goal draw of a rollout worker, replayed with the run's saved selector over
@@ -183,6 +217,19 @@ pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
             r.temperature,
         ));
     }
+    let labels_db = run.labels_db();
+    if labels_db.exists() {
+        let store = huge_labels::Store::open(&labels_db)?;
+        let pairs: Vec<(f32, f32)> = store
+            .all()?
+            .iter()
+            .filter_map(|l| Some((l.oracle_left? as f32, l.oracle_right? as f32)))
+            .collect();
+        let mut env = config.env.build();
+        let mut start = vec![0.0; spec.obs_dim];
+        env.reset(&mut rand::rngs::mock::StepRng::new(0, 0), &mut start);
+        report.queries = query_gaps(&pairs, env.oracle_distance(&start, env.final_goal()));
+    }
     Ok(report)
 }
 
@@ -215,6 +262,7 @@ pub fn inspect(env: &dyn Env, trajectories: &[&Trajectory]) -> ReplayInspection 
         followed: vec![0; n + 1],
         closest: (f32::INFINITY, 0, 0),
         frontier: None,
+        queries: None,
     };
     // A goal's sub-tasks can only be counted with the whole state it was taken from (success
     // may read more than goal space: a block's height in the stack). Frontier goals are
@@ -337,6 +385,19 @@ impl fmt::Display for ReplayInspection {
             }
             writeln!(f)?;
         }
+        if let Some(q) = &self.queries {
+            let [q1, median, q3] = q.quartiles;
+            writeln!(
+                f,
+                "\ncomparisons asked (labels.sqlite): {}, the oracle's gap |d(left) - d(right)|\n  \
+                 quartiles {q1:.3} / {median:.3} / {q3:.3}; near ties (gap under {:.3}, 5 % of \
+                 the start's distance to the goal): {} ({:.1} %)",
+                q.comparisons,
+                q.tie_gap,
+                q.near_ties,
+                100.0 * q.near_ties as f64 / q.comparisons as f64
+            )?;
+        }
         Ok(())
     }
 }
@@ -447,6 +508,30 @@ mod tests {
             ["1", "0", "1", "0"],
             "{text}"
         );
+    }
+
+    #[test]
+    fn query_gaps_are_the_oracles_distance_gaps_with_near_ties_under_5_percent_of_the_start() {
+        // Gaps 0.01, 0.05, 0.1, 0.2, 0.4, 0.8, 1.0, 1.5 (in either order of the pair).
+        let pairs = [
+            (1.0, 1.01),
+            (0.55, 0.5),
+            (0.3, 0.4),
+            (1.2, 1.0),
+            (0.1, 0.5),
+            (1.6, 0.8),
+            (0.0, 1.0),
+            (1.5, 0.0),
+        ];
+        let q = query_gaps(&pairs, 1.6).unwrap();
+        assert_eq!(q.comparisons, 8);
+        let [q1, median, q3] = q.quartiles;
+        assert!((q1 - 0.05).abs() < 1e-6, "{q:?}");
+        assert!((median - 0.2).abs() < 1e-6, "{q:?}");
+        assert!((q3 - 0.8).abs() < 1e-6, "{q:?}");
+        assert!((q.tie_gap - 0.08).abs() < 1e-6);
+        assert_eq!(q.near_ties, 2, "0.01 and 0.05 are under 0.08");
+        assert_eq!(query_gaps(&[], 1.6), None);
     }
 
     #[test]

@@ -9,6 +9,7 @@
 pub mod process;
 
 use huge_envs::Env;
+use huge_labels::LabelRecord;
 use huge_protocol::{Answer, Label, Query};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -60,6 +61,31 @@ impl SyntheticLabeller {
     pub fn oracle_distances(&self, query: &Query) -> (f32, f32) {
         let d = |state: &[f32]| self.env.oracle_distance(state, &query.goal);
         (d(&query.left), d(&query.right))
+    }
+
+    /// The label database's row for its `label` of `query`, with the oracle's distances
+    /// beside the answer: both drivers store every comparison they answer.
+    pub fn record(
+        &self,
+        query: &Query,
+        label: &Label,
+        annotator: &str,
+        run_id: &str,
+    ) -> LabelRecord {
+        LabelRecord {
+            query_id: query.id,
+            answer: label.answer,
+            annotator: Some(annotator.to_owned()),
+            response_s: None,
+            goal: query.goal.clone(),
+            left: query.left.clone(),
+            right: query.right.clone(),
+            policy_version: query.policy_version,
+            selector_version: query.selector_version,
+            oracle: Some(self.oracle_distances(query)),
+            published: true,
+            run_id: run_id.to_owned(),
+        }
     }
 
     /// The candidate the labeller finds closest to `goal` by a knockout: each of the

@@ -7,7 +7,7 @@ use crate::SyntheticLabeller;
 use anyhow::Result;
 use huge_config::RunConfig;
 use huge_ipc::{RunNode, Waiter, WakeSource};
-use huge_labels::{LabelRecord, Store};
+use huge_labels::Store;
 use huge_runtime::seeds::name_hash;
 use huge_runtime::{role_seed, ActorRuntime, LabellerStatus, RunDir, SeedRole};
 
@@ -34,20 +34,7 @@ pub fn run(
         waiter.wait(&[&queries as &dyn WakeSource], rt.until_next_beat())?;
         while let Some(query) = queries.receive()? {
             let mut label = labeller.answer(&query);
-            let record = LabelRecord {
-                query_id: query.id,
-                answer: label.answer,
-                annotator: Some(name.to_owned()),
-                response_s: None,
-                goal: query.goal.clone(),
-                left: query.left.clone(),
-                right: query.right.clone(),
-                policy_version: query.policy_version,
-                selector_version: query.selector_version,
-                oracle: Some(labeller.oracle_distances(&query)),
-                published: true,
-                run_id: run_id.as_str().to_owned(),
-            };
+            let record = labeller.record(&query, &label, name, run_id.as_str());
             // One that cannot be stored (a state the store refuses) still trains the running
             // trainer; only a restarted one would not have it.
             match store.insert(&record) {

@@ -67,6 +67,8 @@ pub fn run_lockstep(
     )?;
     let mut rollout = RolloutWorker::new(0, &config, role_seed(seed, SeedRole::Rollout(0), 0));
     let mut labeller = SyntheticLabeller::for_run(&config, role_seed(seed, SeedRole::Labeller, 0));
+    // Every answer is kept as the pipeline's labeller keeps it (`huge inspect` reads them).
+    let label_store = huge_labels::Store::open(&run_dir.labels_db())?;
     let mut policy_snapshot = learner.snapshot();
     rollout.on_snapshot(&policy_snapshot)?;
     rollout.on_snapshot(&selector.snapshot())?;
@@ -168,6 +170,11 @@ pub fn run_lockstep(
         } else if round {
             for query in selector.make_queries(queries) {
                 let label = labeller.answer(&query);
+                if let Err(e) =
+                    label_store.insert(&labeller.record(&query, &label, "labeller", "lockstep"))
+                {
+                    tracing::warn!(query = query.id, "label not stored: {e:#}");
+                }
                 selector.on_label(&label);
                 asked += 1;
             }
