@@ -14,7 +14,7 @@
 //! curve.png              eval success and final distance against timesteps
 //! checkpoints/           policy, selector, replay (the learner's), policy-solved (.safetensors)
 //! logs/                  one log file per process
-//! labels.sqlite          every answer people gave through the web labeller
+//! labels.sqlite          every answer: people's (the web labeller) and the synthetic labeller's (both drivers)
 //! status/<actor>.json    each actor's heartbeat (pipeline runs)
 //! status/supervisor.json the supervisor's view: states and restarts
 //! control/run_id         the iceoryx2 namespace, so that labellers can attach later
