@@ -140,6 +140,7 @@ fn a_query_strategy_that_does_not_exist_is_refused_naming_the_key_and_the_strate
             && stderr.contains("most_informative")
             && stderr.contains("random")
             && stderr.contains("uncertain")
+            && stderr.contains("frontier")
             && stderr.matches("labels.strategy").count() == 1,
         "{stderr}"
     );

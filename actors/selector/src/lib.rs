@@ -148,7 +148,9 @@ impl SelectorActor {
             .map(|_| {
                 let (left, right) = match self.strategy {
                     QueryStrategy::Random => (self.draw_state(), self.draw_state()),
-                    QueryStrategy::Uncertain => self.least_certain_pair(),
+                    // Lowest key wins: the score gap, or minus the higher score.
+                    QueryStrategy::Uncertain => self.pick_pair(|a, b| (a - b).abs()),
+                    QueryStrategy::Frontier => self.pick_pair(|a, b| -a.max(b)),
                 };
                 let query = Query {
                     id: self.next_query_id,
@@ -165,9 +167,11 @@ impl SelectorActor {
             .collect()
     }
 
-    /// Of `candidate_pairs` random pairs, the one with the smallest score gap |f(a) - f(b)|:
-    /// Bradley-Terry's probability of either order closest to one half.
-    fn least_certain_pair(&mut self) -> (Vec<f32>, Vec<f32>) {
+    /// Of `candidate_pairs` random pairs, the one whose scores (f(a), f(b)) have the lowest
+    /// `key`: for the smallest gap |f(a) - f(b)|, Bradley-Terry's probability of either order
+    /// closest to one half (`uncertain`); for the highest max(f(a), f(b)), the pair holding
+    /// the best-scored state (`frontier`).
+    fn pick_pair(&mut self, key: fn(f32, f32) -> f32) -> (Vec<f32>, Vec<f32>) {
         let k = self.candidate_pairs.max(1);
         let mut candidates = std::mem::take(&mut self.candidates);
         candidates.clear();
@@ -179,8 +183,8 @@ impl SelectorActor {
             .score_into(&candidates, &self.goal, &mut self.scores);
         let best = (0..k)
             .min_by(|&a, &b| {
-                let gap = |i: usize| (self.scores[i] - self.scores[k + i]).abs();
-                gap(a).total_cmp(&gap(b))
+                let key = |i: usize| key(self.scores[i], self.scores[k + i]);
+                key(a).total_cmp(&key(b))
             })
             .unwrap_or(0);
         let dim = candidates.len() / (2 * k);
@@ -452,8 +456,47 @@ mod tests {
         );
     }
 
+    /// The mean over 30 queries of `strategy` from the whole walk of the higher score of
+    /// each pair, asked of one selector trained on random pairs (so the scores compare).
+    fn mean_best_score_of_queries(strategy: QueryStrategy) -> f32 {
+        let goal = [0.5f32, 0.5];
+        let mut a = trained_on_a_walk(QueryStrategy::Random, 41);
+        a.strategy = strategy;
+        let queries = a.make_queries(30);
+        let mut scores = Vec::new();
+        let mut best = 0.0;
+        for q in &queries {
+            let pair = [q.left.clone(), q.right.clone()].concat();
+            a.trainer.selector.score_into(&pair, &goal, &mut scores);
+            best += scores[0].max(scores[1]);
+        }
+        best / queries.len() as f32
+    }
+
     #[test]
-    fn uncertain_queries_are_other_pairs_than_random_ones_from_the_same_recent_states() {
+    fn frontier_queries_hold_a_state_the_selector_scores_higher_than_random_pairs_do() {
+        let random = mean_best_score_of_queries(QueryStrategy::Random);
+        let frontier = mean_best_score_of_queries(QueryStrategy::Frontier);
+        // The best of 10 pairs' best states against one pair's: on a walk the selector
+        // orders by distance to its end, the frontier pair's is nearer the top of the range.
+        let (lowest, highest) = {
+            let mut a = trained_on_a_walk(QueryStrategy::Random, 41);
+            let ends = [-0.5f32, -0.5, 0.5, 0.5];
+            let mut scores = Vec::new();
+            a.trainer
+                .selector
+                .score_into(&ends, &[0.5, 0.5], &mut scores);
+            (scores[0], scores[1])
+        };
+        assert!(
+            frontier - random > 0.25 * (highest - lowest),
+            "frontier {frontier}, random {random}, walk's scores {lowest}..{highest}"
+        );
+    }
+
+    #[test]
+    fn uncertain_and_frontier_queries_are_other_pairs_than_random_ones_from_the_same_recent_states()
+    {
         // The pool is the walk's last 11 states: x = y from 0.25 to 0.5 in steps of 0.025.
         let in_pool = |s: &[f32]| s[0] == s[1] && (0.25..=0.5).contains(&s[0]);
         let pairs = |strategy| {
@@ -472,11 +515,17 @@ mod tests {
                 .map(|q| (q.left[0], q.right[0]))
                 .collect::<Vec<_>>()
         };
-        let (random, uncertain) = (
+        let (random, uncertain, frontier) = (
             pairs(QueryStrategy::Random),
             pairs(QueryStrategy::Uncertain),
+            pairs(QueryStrategy::Frontier),
         );
         assert_ne!(random, uncertain, "the same 30 pairs by both strategies");
+        assert_ne!(random, frontier, "the same 30 pairs by random and frontier");
+        assert_ne!(
+            uncertain, frontier,
+            "the same 30 pairs by uncertain and frontier"
+        );
     }
 
     #[test]

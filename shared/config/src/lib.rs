@@ -567,7 +567,7 @@ pub struct LabelConfig {
     /// weights it has). Absent: no limit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limit: Option<usize>,
-    /// `strategy = "uncertain"`: candidate pairs drawn per query asked.
+    /// `strategy = "uncertain"` or `"frontier"`: candidate pairs drawn per query asked.
     #[serde(default = "candidate_pairs_default")]
     pub candidate_pairs: usize,
 }
@@ -586,6 +586,10 @@ pub enum QueryStrategy {
     /// Of `candidate_pairs` random pairs, the one whose order the goal selector is least sure
     /// of (scores closest): the answer most likely to change it.
     Uncertain,
+    /// Of `candidate_pairs` random pairs, the one holding the state the goal selector scores
+    /// highest: a frontier candidate against a random recent state, so the answer checks the
+    /// states the softmax is about to choose from.
+    Frontier,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
