@@ -165,7 +165,7 @@ pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
             replay.display()
         );
     }
-    let env = config.env.build();
+    let mut env = config.env.build();
     let spec = env.spec();
     let buffer = huge_learn::replay_file::load_replay(
         &replay,
@@ -225,7 +225,6 @@ pub fn inspect_run(run_dir: &Path) -> Result<ReplayInspection> {
             .iter()
             .filter_map(|l| Some((l.oracle_left? as f32, l.oracle_right? as f32)))
             .collect();
-        let mut env = config.env.build();
         let mut start = vec![0.0; spec.obs_dim];
         env.reset(&mut rand::rngs::mock::StepRng::new(0, 0), &mut start);
         report.queries = query_gaps(&pairs, env.oracle_distance(&start, env.final_goal()));

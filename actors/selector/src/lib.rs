@@ -430,19 +430,23 @@ mod tests {
         a
     }
 
-    /// The mean score gap |f(left) - f(right)| of 30 queries of `strategy` from the whole walk.
-    fn mean_gap_of_queries(strategy: QueryStrategy) -> f32 {
+    /// The mean over 30 queries `a` asks of `of(f(left), f(right))`, scored by `a`'s selector.
+    fn mean_over_queries(a: &mut SelectorActor, of: fn(f32, f32) -> f32) -> f32 {
         let goal = [0.5f32, 0.5];
-        let mut a = trained_on_a_walk(strategy, 41);
         let queries = a.make_queries(30);
         let mut scores = Vec::new();
-        let mut gap = 0.0;
+        let mut sum = 0.0;
         for q in &queries {
             let pair = [q.left.clone(), q.right.clone()].concat();
             a.trainer.selector.score_into(&pair, &goal, &mut scores);
-            gap += (scores[0] - scores[1]).abs();
+            sum += of(scores[0], scores[1]);
         }
-        gap / queries.len() as f32
+        sum / queries.len() as f32
+    }
+
+    /// The mean score gap |f(left) - f(right)| of 30 queries of `strategy` from the whole walk.
+    fn mean_gap_of_queries(strategy: QueryStrategy) -> f32 {
+        mean_over_queries(&mut trained_on_a_walk(strategy, 41), |l, r| (l - r).abs())
     }
 
     #[test]
@@ -456,38 +460,21 @@ mod tests {
         );
     }
 
-    /// The mean over 30 queries of `strategy` from the whole walk of the higher score of
-    /// each pair, asked of one selector trained on random pairs (so the scores compare).
-    fn mean_best_score_of_queries(strategy: QueryStrategy) -> f32 {
-        let goal = [0.5f32, 0.5];
-        let mut a = trained_on_a_walk(QueryStrategy::Random, 41);
-        a.strategy = strategy;
-        let queries = a.make_queries(30);
-        let mut scores = Vec::new();
-        let mut best = 0.0;
-        for q in &queries {
-            let pair = [q.left.clone(), q.right.clone()].concat();
-            a.trainer.selector.score_into(&pair, &goal, &mut scores);
-            best += scores[0].max(scores[1]);
-        }
-        best / queries.len() as f32
-    }
-
     #[test]
     fn frontier_queries_hold_a_state_the_selector_scores_higher_than_random_pairs_do() {
-        let random = mean_best_score_of_queries(QueryStrategy::Random);
-        let frontier = mean_best_score_of_queries(QueryStrategy::Frontier);
+        // One selector trained on random pairs asks both ways, so the scores compare.
+        let mut a = trained_on_a_walk(QueryStrategy::Random, 41);
+        let best = |l: f32, r: f32| l.max(r);
+        let random = mean_over_queries(&mut a, best);
+        a.strategy = QueryStrategy::Frontier;
+        let frontier = mean_over_queries(&mut a, best);
         // The best of 10 pairs' best states against one pair's: on a walk the selector
         // orders by distance to its end, the frontier pair's is nearer the top of the range.
-        let (lowest, highest) = {
-            let mut a = trained_on_a_walk(QueryStrategy::Random, 41);
-            let ends = [-0.5f32, -0.5, 0.5, 0.5];
-            let mut scores = Vec::new();
-            a.trainer
-                .selector
-                .score_into(&ends, &[0.5, 0.5], &mut scores);
-            (scores[0], scores[1])
-        };
+        let mut scores = Vec::new();
+        a.trainer
+            .selector
+            .score_into(&[-0.5, -0.5, 0.5, 0.5], &[0.5, 0.5], &mut scores);
+        let (lowest, highest) = (scores[0], scores[1]);
         assert!(
             frontier - random > 0.25 * (highest - lowest),
             "frontier {frontier}, random {random}, walk's scores {lowest}..{highest}"
