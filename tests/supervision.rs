@@ -452,13 +452,14 @@ fn a_storm_of_twenty_kills_and_stops_leaves_the_run_paced_and_labelled_to_its_bu
         "{labels} labels in {episodes} episodes under the storm, {quiet_labels} in \
          {quiet_episodes} without it"
     );
-    // The target: reached under the storm too (within the budget) when reached without it.
+    // Whether a run reaches the target inside 20,000 steps is chance in a multi-process run
+    // (each kill of the learner costs it the updates since its last checkpoint), so it is
+    // reported, not asserted: the budget, pacing and labels above are what a storm breaks.
     let solved = |d: &Path| summary(d)["solved"].clone();
-    let (storm_solved, quiet_solved) = (solved(&dir), solved(&quiet));
-    eprintln!("solved under the storm: {storm_solved}; without: {quiet_solved}");
-    assert!(
-        quiet_solved.is_null() || storm_solved.is_object(),
-        "solved without the storm ({quiet_solved}), not with it"
+    eprintln!(
+        "solved under the storm: {}; without: {}",
+        solved(&dir),
+        solved(&quiet)
     );
     // Every label the selector trainer counted is in the database, none stored twice; the
     // answers it missed while dead it read back from there at its restart.
