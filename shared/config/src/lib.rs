@@ -455,10 +455,10 @@ pub const MAX_ROLLOUT_WORKERS: usize = 16;
 pub const MAX_WEB_OVERLAP: usize = 16;
 
 /// Most queries asked in one label round (`labels.per_round`; shipped: 20). The query topic
-/// holds 64 unanswered queries per labeller and refuses the rest at once (mirrors
-/// `Topic::Queries`' `subscriber_buffer: 64` in shared/ipc/src/run.rs; the labels topic holds
+/// holds 128 unanswered queries per labeller and refuses the rest at once (mirrors
+/// `Topic::Queries`' `subscriber_buffer: 128` in shared/ipc/src/run.rs; the labels topic holds
 /// 256, more than a round can answer). Change them together.
-pub const MAX_QUERIES_PER_ROUND: usize = 64;
+pub const MAX_QUERIES_PER_ROUND: usize = 128;
 
 /// Most environment steps in a budget (`run.timesteps`; shipped: up to 2e7; benches use 1e9 as
 /// "until stopped").

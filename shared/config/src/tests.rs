@@ -441,9 +441,9 @@ fn more_rollout_workers_than_the_trajectory_topic_holds_are_refused() {
 fn more_queries_per_round_than_the_query_topic_holds_are_refused() {
     let err = refusal("labels.per_round=1000");
     assert!(err.contains("labels.per_round"), "{err}");
-    assert!(err.contains("<= 64") && err.contains("1000"), "{err}");
-    assert!(refusal("labels.per_round=65").contains("<= 64"));
-    let c = parse(&paper_config(), &["labels.per_round=64"]).unwrap();
+    assert!(err.contains("<= 128") && err.contains("1000"), "{err}");
+    assert!(refusal("labels.per_round=129").contains("<= 128"));
+    let c = parse(&paper_config(), &["labels.per_round=128"]).unwrap();
     assert_eq!(c.labels.per_round, MAX_QUERIES_PER_ROUND);
     assert!(refusal("labels.per_round=0").contains("no labels at all"));
     parse(

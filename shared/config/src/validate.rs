@@ -417,7 +417,7 @@ impl RunConfig {
             0,
             Some((
                 MAX_QUERIES_PER_ROUND,
-                "the query topic holds 64 unanswered queries; more are refused",
+                "the query topic holds 128 unanswered queries; more are refused",
             )),
         )?;
         count(

@@ -4,7 +4,7 @@
 //!
 //! Back-pressure:
 //! - queries: [`Delivery::RefuseWhenFull`](crate::Delivery::RefuseWhenFull). A labeller (maybe
-//!   a person) queues up to 64 unanswered queries; beyond that `publish` fails at once with
+//!   a person) queues up to 128 unanswered queries; beyond that `publish` fails at once with
 //!   [`IpcError::ConsumerFull`], and the selector trainer keeps training and asks again later.
 //! - labels: [`Delivery::BlockPublisher`](crate::Delivery::BlockPublisher). Labels are the
 //!   expensive data: up to 256 wait for the selector trainer, then the labeller waits.
@@ -173,7 +173,7 @@ impl QueryPublisher {
     }
 
     /// Sends `query` (goal and states of at most [`crate::wire::MAX_QUERY_DIM`] floats). Fails
-    /// at once with [`IpcError::ConsumerFull`] if a labeller already has 64 unanswered.
+    /// at once with [`IpcError::ConsumerFull`] if a labeller already has 128 unanswered.
     pub fn publish(&self, query: &Query) -> Result<(), IpcError> {
         let message = QueryMessage::encode(query, self.protocol_version)
             .map_err(|reason| IpcError::unsendable(&self.outbox.topic.full, reason))?;

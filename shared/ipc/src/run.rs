@@ -140,12 +140,13 @@ impl Topic {
                 history: 1,
                 delivery: Delivery::NewestWins,
             },
-            // Up to 64 unanswered queries wait for a slow (human) labeller; beyond that the
+            // Up to 128 unanswered queries (a round of the paper's largest, 100) wait for a slow
+            // (human) labeller; beyond that the
             // selector trainer is told at once and keeps training instead of waiting.
             Topic::Queries => TopicSettings {
                 max_publishers: 2,
                 max_subscribers: 4,
-                subscriber_buffer: 64,
+                subscriber_buffer: 128,
                 subscriber_borrowed: 2,
                 history: 0,
                 delivery: Delivery::RefuseWhenFull,

@@ -231,7 +231,7 @@ fn a_producer_waiting_on_a_full_queue_keeps_its_heartbeat() {
 }
 
 #[test]
-fn queries_beyond_sixty_four_unanswered_are_refused_at_once_and_labels_come_back() {
+fn queries_beyond_a_hundred_and_twenty_eight_unanswered_are_refused_at_once_and_labels_come_back() {
     let run = run_for("queries");
     let _guard = RunGuard(run.clone());
     let node = RunNode::join(&run, "selector").unwrap();
@@ -240,11 +240,11 @@ fn queries_beyond_sixty_four_unanswered_are_refused_at_once_and_labels_come_back
     let labels_in = node.label_subscriber().unwrap();
     let labels_out = node.label_publisher().unwrap();
 
-    for id in 0..64 {
+    for id in 0..128 {
         queries_out.publish(&query(id)).unwrap();
     }
     let started = Instant::now();
-    let error = queries_out.publish(&query(64)).unwrap_err();
+    let error = queries_out.publish(&query(128)).unwrap_err();
     assert!(matches!(error, IpcError::ConsumerFull { .. }), "{error:?}");
     assert!(started.elapsed() < Duration::from_millis(20));
     assert_eq!(queries_out.stats().undelivered, 1);
