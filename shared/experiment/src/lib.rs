@@ -49,8 +49,9 @@
 //! `<out>/.lock` (held by the runner and its children) refuses a second runner on the same
 //! grid, also while the cells of a killed one are still stopping.
 //!
-//! `--dry-run` lists every cell in order: its state, budget, estimated wall time (from the
-//! finished cells of the same benchmark and method) and command. `--print-commands` prints the
+//! `--dry-run` lists every cell in order: its state, budget, estimated wall time (the mean of
+//! the finished cells of the same benchmark and method, else of that benchmark's other
+//! methods, saying which; the runner's ETA sums the same estimates) and command. `--print-commands` prints the
 //! same cells in the same order as self-contained shell lines with the runner's semantics
 //! (`test -e DIR/cell.done || { rm -rf DIR && huge run ... && touch DIR/cell.done; }`), for
 //! GNU parallel or a job array; paths are relative to the current directory when under it,
@@ -115,6 +116,7 @@
 //! the file is refused or when a cell failed (after writing the results of the others).
 
 mod cell;
+mod estimate;
 mod plot;
 mod results;
 mod runner;
@@ -304,17 +306,7 @@ fn dry_run(
     cwd: &std::path::Path,
     out: &mut dyn Write,
 ) -> Result<()> {
-    // Wall time of the finished cells, per (benchmark, method).
-    let finished: Vec<Option<f64>> = grid
-        .cells
-        .iter()
-        .map(|c| {
-            (c.state() == CellState::Finished)
-                .then(|| huge_report::Summary::read(&c.dir.join(huge_report::SUMMARY_FILE)).ok())
-                .flatten()
-                .map(|s| s.wall_s)
-        })
-        .collect();
+    let times = estimate::WallTimes::of_finished(grid);
     writeln!(
         out,
         "experiment {}: {} cells = {} x {} x {}; output {}",
@@ -331,22 +323,17 @@ fn dry_run(
         let another_config = (state == CellState::Finished)
             .then(|| c.ran_with_another_config())
             .flatten();
-        let estimate = match (state, finished[i], another_config) {
-            (CellState::Finished, _, Some(why)) => {
+        let estimate = match (state, another_config) {
+            (CellState::Finished, Some(why)) => {
                 format!("finished, but {why} (move it away to run it again)")
             }
-            (CellState::Finished, Some(w), None) => {
-                format!("finished, took {}", runner::duration(w))
+            (CellState::Finished, None) => {
+                match huge_report::Summary::read(&c.dir.join(huge_report::SUMMARY_FILE)) {
+                    Ok(summary) => format!("finished, took {}", runner::duration(summary.wall_s)),
+                    Err(_) => "finished".to_owned(),
+                }
             }
-            (CellState::Finished, None, None) => "finished".to_owned(),
             _ => {
-                let peers: Vec<f64> = grid
-                    .cells
-                    .iter()
-                    .zip(&finished)
-                    .filter(|(p, _)| p.benchmark == c.benchmark && p.method == c.method)
-                    .filter_map(|(_, w)| *w)
-                    .collect();
                 todo += 1;
                 steps += c.budget();
                 let left = if state == CellState::Partial {
@@ -354,19 +341,22 @@ fn dry_run(
                 } else {
                     "to run"
                 };
-                if peers.is_empty() {
-                    format!("{left}, wall time unknown")
-                } else {
-                    let mean = peers.iter().sum::<f64>() / peers.len() as f64;
-                    known += 1;
-                    known_s += mean;
-                    format!(
-                        "{left}, ~{} (mean of {} finished {}/{})",
-                        runner::duration(mean),
-                        peers.len(),
-                        c.benchmark,
-                        c.method
-                    )
+                match times.estimate(&c.benchmark, &c.method) {
+                    None => format!("{left}, wall time unknown"),
+                    Some(e) => {
+                        known += 1;
+                        known_s += e.seconds;
+                        let of = if e.same_method {
+                            format!("{}/{}", c.benchmark, c.method)
+                        } else {
+                            format!("{} cells of other methods", c.benchmark)
+                        };
+                        format!(
+                            "{left}, ~{} (mean of {} finished {of})",
+                            runner::duration(e.seconds),
+                            e.of
+                        )
+                    }
                 }
             }
         };
@@ -383,7 +373,7 @@ fn dry_run(
         writeln!(out, "    {}", c.command_line(huge, cwd))?;
     }
     let known = if known == 0 {
-        "wall time unknown (no finished cell of the same benchmark and method)".to_owned()
+        "wall time unknown (no finished cell of the same benchmark)".to_owned()
     } else {
         format!(
             "wall time known for {known} of them: {} one at a time",

@@ -204,31 +204,45 @@ pub fn run_grid(grid: &Grid, huge: &Path, jobs: usize) -> Result<RunReport> {
 
     let (tx, rx) = mpsc::channel::<Finished>();
     let mut running = 0usize;
-    let mut durations: Vec<f64> = Vec::new();
+    let mut times = crate::estimate::WallTimes::of_finished(grid);
     // Cells running now: when each started, for the ETA.
     let mut started_at: std::collections::HashMap<usize, Instant> = Default::default();
     let progress = |done: usize,
                     started_at: &std::collections::HashMap<usize, Instant>,
-                    left: usize,
-                    durations: &[f64],
+                    queue: &VecDeque<usize>,
+                    times: &crate::estimate::WallTimes,
                     what: &str| {
         let running = started_at.len();
-        let eta = if running + left == 0 {
-            "all done".to_owned()
-        } else if durations.is_empty() {
-            "ETA after the first cell".to_owned()
-        } else {
-            // The mean duration of the cells finished by this invocation: what each cell
-            // left will take, less what a running one has already spent, shared by the jobs.
-            let mean = durations.iter().sum::<f64>() / durations.len() as f64;
-            let work = left as f64 * mean
-                + started_at
-                    .values()
-                    .map(|t| (mean - t.elapsed().as_secs_f64()).max(0.0))
-                    .sum::<f64>();
-            format!("ETA {}", duration(work / jobs.min(running + left) as f64))
+        // Each cell's estimate (its method's finished cells, else its benchmark's, else any),
+        // less what a running one has already spent, shared by the jobs.
+        let estimate = |i: usize| {
+            let c = &grid.cells[i];
+            times
+                .estimate(&c.benchmark, &c.method)
+                .map(|e| e.seconds)
+                .or_else(|| times.mean_of_all())
         };
-        eprintln!("[{done}/{total} done, {running} running, {left} left, {eta}] {what}");
+        let work: Option<f64> = queue
+            .iter()
+            .map(|&i| estimate(i))
+            .chain(
+                started_at
+                    .iter()
+                    .map(|(&i, t)| estimate(i).map(|s| (s - t.elapsed().as_secs_f64()).max(0.0))),
+            )
+            .sum();
+        let eta = match work {
+            _ if running + queue.len() == 0 => "all done".to_owned(),
+            None => "ETA after the first cell".to_owned(),
+            Some(work) => format!(
+                "ETA {}",
+                duration(work / jobs.min(running + queue.len()) as f64)
+            ),
+        };
+        eprintln!(
+            "[{done}/{total} done, {running} running, {} left, {eta}] {what}",
+            queue.len()
+        );
     };
     loop {
         while running < jobs {
@@ -252,8 +266,8 @@ pub fn run_grid(grid: &Grid, huge: &Path, jobs: usize) -> Result<RunReport> {
                     progress(
                         report.already_finished + report.finished_now,
                         &started_at,
-                        queue.len(),
-                        &durations,
+                        &queue,
+                        &times,
                         &format!("started {}", cell.id()),
                     );
                 }
@@ -298,7 +312,7 @@ pub fn run_grid(grid: &Grid, huge: &Path, jobs: usize) -> Result<RunReport> {
         let what = match outcome {
             Ok(()) => {
                 report.finished_now += 1;
-                durations.push(secs);
+                times.add(&cell.benchmark, &cell.method, secs);
                 format!("finished {} in {}", cell.id(), duration(secs))
             }
             Err(why) => {
@@ -311,8 +325,8 @@ pub fn run_grid(grid: &Grid, huge: &Path, jobs: usize) -> Result<RunReport> {
         progress(
             report.already_finished + report.finished_now,
             &started_at,
-            queue.len(),
-            &durations,
+            &queue,
+            &times,
             &what,
         );
     }
