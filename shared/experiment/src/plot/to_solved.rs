@@ -8,6 +8,7 @@ use std::path::Path;
 use anyhow::{anyhow, Context, Result};
 use huge_report::{compact, fonts_available, FONT};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::PALETTE;
 
@@ -51,6 +52,33 @@ pub fn plot_to_solved(
 ) -> Result<()> {
     draw(series, title, path, fonts_available())
         .with_context(|| format!("cannot draw what the seeds needed to {}", path.display()))
+}
+
+/// The methods' names under their columns; when one is wider than its column, every other
+/// name goes a line lower so that neighbours do not overlap.
+fn draw_names<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    column_at: impl Fn(usize) -> (i32, i32),
+    names: &[&str],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let style = (FONT, 13).into_font().color(&BLACK);
+    let (base_x, base_y) = area.get_base_pixel();
+    let column_px = column_at(1).0 - column_at(0).0;
+    let mut widest = 0;
+    for name in names {
+        widest = widest.max(area.estimate_text_size(name, &style)?.0 as i32);
+    }
+    let stagger = widest + 6 > column_px;
+    for (i, name) in names.iter().enumerate() {
+        let (x, y) = column_at(i);
+        let line = if stagger { (i % 2) as i32 * 16 } else { 0 };
+        area.draw(&Text::new(
+            name.to_string(),
+            (x - base_x, y - base_y + 8 + line),
+            style.pos(Pos::new(HPos::Center, VPos::Top)),
+        ))?;
+    }
+    Ok(())
 }
 
 fn median(values: &mut [u64]) -> Option<f64> {
@@ -103,15 +131,11 @@ where
         let mut builder = ChartBuilder::on(area);
         builder.margin(15);
         if text {
-            builder.x_label_area_size(40).y_label_area_size(60);
+            builder.x_label_area_size(48).y_label_area_size(60);
         }
         let mut chart = builder
             .build_cartesian_2d(x_range, 0f64..top)
             .map_err(|e| fail(&e))?;
-        let name_at = |x: &i32| match (x % COLUMN, usize::try_from(x / COLUMN)) {
-            (0, Ok(i)) => names.get(i).copied().unwrap_or("").to_owned(),
-            _ => String::new(),
-        };
         chart
             .configure_mesh()
             .y_desc(if panel == 0 {
@@ -119,7 +143,7 @@ where
             } else {
                 "env steps to solved"
             })
-            .x_label_formatter(&name_at)
+            .x_label_formatter(&|_| String::new())
             .y_label_formatter(&|y| compact(y.max(0.0) as u64))
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 15))
@@ -127,6 +151,10 @@ where
             .light_line_style(WHITE.mix(0.0))
             .draw()
             .map_err(|e| fail(&e))?;
+        if text {
+            let column_at = |i: usize| chart.backend_coord(&(i as i32 * COLUMN, 0.0));
+            draw_names(area, column_at, &names).map_err(|e| fail(&e))?;
+        }
         for (i, (_, seeds)) in series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             let offset = |k: usize| match seeds.len() {
