@@ -22,18 +22,31 @@ pub(crate) struct Estimate {
     pub same_method: bool,
 }
 
+/// Each cell's wall time if it is finished (its `summary.json`'s `wall_s`), in grid order.
+pub(crate) fn finished_walls(grid: &Grid) -> Vec<Option<f64>> {
+    grid.cells
+        .iter()
+        .map(|cell| {
+            (cell.state() == CellState::Finished)
+                .then(|| huge_report::Summary::read(&cell.dir.join(huge_report::SUMMARY_FILE)))
+                .and_then(Result::ok)
+                .map(|summary| summary.wall_s)
+        })
+        .collect()
+}
+
 impl WallTimes {
-    /// The finished cells of `grid` (their `summary.json`'s `wall_s`).
+    /// The finished cells of `grid`.
     pub fn of_finished(grid: &Grid) -> Self {
+        Self::of_walls(grid, &finished_walls(grid))
+    }
+
+    /// From [`finished_walls`] of `grid`, read once by a caller that shows them too.
+    pub fn of_walls(grid: &Grid, walls: &[Option<f64>]) -> Self {
         let mut times = Self::default();
-        for cell in &grid.cells {
-            if cell.state() != CellState::Finished {
-                continue;
-            }
-            if let Ok(summary) =
-                huge_report::Summary::read(&cell.dir.join(huge_report::SUMMARY_FILE))
-            {
-                times.add(&cell.benchmark, &cell.method, summary.wall_s);
+        for (cell, wall) in grid.cells.iter().zip(walls) {
+            if let Some(seconds) = wall {
+                times.add(&cell.benchmark, &cell.method, *seconds);
             }
         }
         times

@@ -306,7 +306,8 @@ fn dry_run(
     cwd: &std::path::Path,
     out: &mut dyn Write,
 ) -> Result<()> {
-    let times = estimate::WallTimes::of_finished(grid);
+    let walls = estimate::finished_walls(grid);
+    let times = estimate::WallTimes::of_walls(grid, &walls);
     writeln!(
         out,
         "experiment {}: {} cells = {} x {} x {}; output {}",
@@ -323,16 +324,14 @@ fn dry_run(
         let another_config = (state == CellState::Finished)
             .then(|| c.ran_with_another_config())
             .flatten();
-        let estimate = match (state, another_config) {
-            (CellState::Finished, Some(why)) => {
+        let estimate = match (state, walls[i], another_config) {
+            (CellState::Finished, _, Some(why)) => {
                 format!("finished, but {why} (move it away to run it again)")
             }
-            (CellState::Finished, None) => {
-                match huge_report::Summary::read(&c.dir.join(huge_report::SUMMARY_FILE)) {
-                    Ok(summary) => format!("finished, took {}", runner::duration(summary.wall_s)),
-                    Err(_) => "finished".to_owned(),
-                }
+            (CellState::Finished, Some(w), None) => {
+                format!("finished, took {}", runner::duration(w))
             }
+            (CellState::Finished, None, None) => "finished".to_owned(),
             _ => {
                 todo += 1;
                 steps += c.budget();

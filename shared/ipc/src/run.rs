@@ -141,8 +141,8 @@ impl Topic {
                 delivery: Delivery::NewestWins,
             },
             // Up to 128 unanswered queries (a round of the paper's largest, 100) wait for a slow
-            // (human) labeller; beyond that the
-            // selector trainer is told at once and keeps training instead of waiting.
+            // (human) labeller; beyond that the selector trainer is told at once and keeps
+            // training instead of waiting.
             Topic::Queries => TopicSettings {
                 max_publishers: 2,
                 max_subscribers: 4,
