@@ -371,6 +371,10 @@ fn dry_run(
         )?;
         writeln!(out, "    {}", c.command_line(huge, cwd))?;
     }
+    if todo == 0 {
+        writeln!(out, "nothing to run: every cell is finished")?;
+        return Ok(());
+    }
     let known = if known == 0 {
         "wall time unknown (no finished cell of the same benchmark)".to_owned()
     } else {

@@ -213,3 +213,32 @@ fn printed_commands_run_by_a_shell_leave_cells_that_collect_counts_as_finished()
         "{listing}"
     );
 }
+
+#[test]
+fn a_dry_run_of_a_finished_grid_says_nothing_is_left_to_run() {
+    let repo = Repo::new();
+    let file = repo.experiment(
+        "done",
+        r#"
+name = "done"
+seeds = [5]
+
+[[benchmark]]
+config = "configs/four_rooms.toml"
+budget = 3000
+
+[[method]]
+name = "huge"
+set = []
+"#,
+    );
+    let (result, _) = run(&repo.options(&file, Mode::Run, 1));
+    result.unwrap();
+    let (result, listing) = run(&repo.options(&file, Mode::DryRun, 1));
+    result.unwrap();
+    assert!(
+        listing.ends_with("nothing to run: every cell is finished\n"),
+        "{listing}"
+    );
+    assert!(!listing.contains("wall time unknown"), "{listing}");
+}
