@@ -168,6 +168,7 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
         episodes: 3,
         greedy_prob: 1.0,
         seed: 9,
+        drawn_starts: false,
         frames: Some((&frames, 1)),
     };
     let e = huge::evaluate::evaluate_run(p, &options).unwrap();
@@ -193,6 +194,39 @@ fn a_run_directory_holds_config_metrics_checkpoints_summary_and_curve() {
     );
     let csv = std::fs::read_to_string(frames.join("trajectory.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + pngs, "{csv}");
+
+    // From the robust evaluation's starts: each drawn within eval.robust_start_noise of the
+    // task's start, no two alike, and every episode below the threshold listed by its states.
+    let task_start = &e.first_state[0];
+    assert!(e.first_state.iter().all(|s| s == task_start), "{e:?}");
+    let drawn = huge::evaluate::evaluate_run(
+        p,
+        &huge::evaluate::EvalOptions {
+            drawn_starts: true,
+            episodes: 8,
+            frames: None,
+            ..options
+        },
+    )
+    .unwrap();
+    let noise = resolved.eval.robust_start_noise;
+    for start in &drawn.first_state {
+        let off: Vec<f32> = start.iter().zip(task_start).map(|(a, b)| a - b).collect();
+        assert!(off.iter().all(|d| d.abs() <= noise + 1e-6), "{off:?}");
+        assert!(off.iter().any(|d| d.abs() > 1e-6), "{off:?}");
+    }
+    assert_ne!(drawn.first_state[0], drawn.first_state[1]);
+    let shown = drawn.to_string();
+    assert!(
+        shown.contains(&format!("from starts drawn within {noise}")),
+        "{shown}"
+    );
+    let failed = drawn
+        .success
+        .iter()
+        .filter(|&&s| s < drawn.success_threshold)
+        .count();
+    assert_eq!(shown.matches("  episode ").count(), failed, "{shown}");
 }
 
 #[test]

@@ -3,8 +3,9 @@
 //! sampled steps (`--greedy-prob`), for as many episodes as asked.
 //!
 //! A run's evaluations are few per point (`eval.episodes`) and always greedy; this answers
-//! "how good is the policy I have now", and whether a policy that fails greedily solves the
-//! task when it may sample, as its training episodes do.
+//! "how good is the policy I have now", whether a policy that fails greedily solves the task
+//! when it may sample, as its training episodes do, and (`--drawn-starts`, the robust
+//! evaluation's starts) from which starts it fails.
 
 use anyhow::{bail, Context, Result};
 use huge_config::RunConfig;
@@ -29,7 +30,15 @@ pub struct Evaluation {
     pub distance: Vec<f32>,
     /// The run's success threshold (`run.success_threshold`).
     pub success_threshold: f32,
+    /// From starts drawn within this (`eval.robust_start_noise`), or `None`: the task's start.
+    pub drawn_starts: Option<f32>,
+    /// Each episode's first and last state.
+    pub first_state: Vec<Vec<f32>>,
+    pub last_state: Vec<Vec<f32>>,
 }
+
+/// Episodes below the success threshold listed by `huge eval`, at most.
+const FAILURES_LISTED: usize = 10;
 
 /// What `huge eval` evaluates, and how.
 #[derive(Clone, Debug)]
@@ -43,6 +52,8 @@ pub struct EvalOptions<'a> {
     /// Probability that a step acts greedily, else it samples the policy.
     pub greedy_prob: f64,
     pub seed: u64,
+    /// Start each episode where the run's robust evaluation does (`eval.robust_start_noise`).
+    pub drawn_starts: bool,
     /// Where to write the first episode as `step-NNN.png` (the goal marked, this many screen
     /// pixels per render pixel) and `trajectory.csv`.
     pub frames: Option<(&'a Path, u32)>,
@@ -133,6 +144,7 @@ pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluat
         episodes,
         greedy_prob,
         seed,
+        drawn_starts,
         frames,
     } = *options;
     if !(0.0..=1.0).contains(&greedy_prob) {
@@ -156,9 +168,17 @@ pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluat
         success: Vec::with_capacity(episodes),
         distance: Vec::with_capacity(episodes),
         success_threshold: config.run.success_threshold,
+        drawn_starts: drawn_starts.then_some(config.eval.robust_start_noise),
+        first_state: Vec::with_capacity(episodes),
+        last_state: Vec::with_capacity(episodes),
+    };
+    let start = if drawn_starts {
+        EvalStart::Drawn
+    } else {
+        EvalStart::Task
     };
     for episode in 0..episodes {
-        let t = worker.eval_episode(EvalStart::Task, greedy_prob);
+        let t = worker.eval_episode(start, greedy_prob);
         let env = worker.env();
         if let (0, Some((dir, scale))) = (episode, frames) {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -186,6 +206,8 @@ pub fn evaluate_run(run_dir: &Path, options: &EvalOptions<'_>) -> Result<Evaluat
             let path = dir.join("trajectory.csv");
             std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
         }
+        e.first_state.push(t.state(0).to_vec());
+        e.last_state.push(t.state(t.len()).to_vec());
         let score = worker.score(&t);
         let success = score.success as f32;
         e.success.push(success);
@@ -214,9 +236,13 @@ impl fmt::Display for Evaluation {
                 self.greedy_prob
             )
         };
+        let from = match self.drawn_starts {
+            Some(noise) => format!("from starts drawn within {noise} of the task's start"),
+            None => "from the task's start".to_string(),
+        };
         writeln!(
             f,
-            "{}: {} episodes of {} steps toward the task's goal ({acting})",
+            "{}: {} episodes of {} steps {from} toward its goal ({acting})",
             self.env,
             self.success.len(),
             self.horizon
@@ -244,6 +270,39 @@ impl fmt::Display for Evaluation {
             std(&self.distance),
             self.success_threshold,
             self.success.len()
-        )
+        )?;
+        let failed: Vec<usize> = (0..self.success.len())
+            .filter(|&i| self.success[i] < self.success_threshold)
+            .collect();
+        if failed.is_empty() {
+            return Ok(());
+        }
+        let shown = failed.len().min(FAILURES_LISTED);
+        writeln!(
+            f,
+            "below {}{}: first state -> last state (distance to the goal)",
+            self.success_threshold,
+            if shown < failed.len() {
+                format!(", the first {shown} of {}", failed.len())
+            } else {
+                String::new()
+            }
+        )?;
+        let join = |v: &[f32]| {
+            v.iter()
+                .map(|x| format!("{x:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        for &i in &failed[..shown] {
+            writeln!(
+                f,
+                "  episode {i:>3}: ({}) -> ({}) ({:.4})",
+                join(&self.first_state[i]),
+                join(&self.last_state[i]),
+                self.distance[i]
+            )?;
+        }
+        Ok(())
     }
 }

@@ -178,7 +178,7 @@ enum Command {
         solved: bool,
         /// With --solved: repeat exactly the evaluation that saved those weights (its seed,
         /// its episodes, both its parts) and print what it recorded beside what it gives now.
-        #[arg(long, requires = "solved", conflicts_with_all = ["episodes", "greedy_prob", "seed", "frames", "overrides"])]
+        #[arg(long, requires = "solved", conflicts_with_all = ["episodes", "greedy_prob", "seed", "drawn_starts", "frames", "overrides"])]
         replay: bool,
         #[arg(long, default_value_t = 20)]
         episodes: usize,
@@ -188,6 +188,10 @@ enum Command {
         greedy_prob: f64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Start each episode where the run's robust evaluation does: drawn within
+        /// eval.robust_start_noise of the task's start.
+        #[arg(long)]
+        drawn_starts: bool,
         /// Write the first episode's states as PNGs into this folder (step-000.png, ...), and its
         /// states, actions and distances as trajectory.csv.
         #[arg(long)]
@@ -397,6 +401,7 @@ fn real_main() -> Result<()> {
             episodes,
             greedy_prob,
             seed,
+            drawn_starts,
             frames,
             scale,
             overrides,
@@ -407,6 +412,7 @@ fn real_main() -> Result<()> {
                 episodes,
                 greedy_prob,
                 seed,
+                drawn_starts,
                 frames: frames.as_deref().map(|dir| (dir, scale)),
             };
             let e = huge::evaluate::evaluate_run(&run_dir, &options)?;
