@@ -86,7 +86,7 @@ pub struct Evaluation {
 /// Where an evaluation episode starts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EvalStart {
-    /// The env's own start, as the paper evaluates.
+    /// The task's start, as the paper evaluates (whatever start noise training uses).
     Task,
     /// A start drawn with `eval.robust_start_noise`.
     Drawn,
@@ -97,6 +97,8 @@ pub struct RolloutWorker {
     env: Box<dyn Env>,
     /// The same env with the robust evaluation's start noise.
     robust_env: Box<dyn Env>,
+    /// The same env without start noise, where training draws its starts (`env.start_noise`).
+    task_env: Option<Box<dyn Env>>,
     spec: EnvSpec,
     settings: RolloutSettings,
     policy: Policy,
@@ -142,6 +144,8 @@ impl RolloutWorker {
             .env
             .with_start_noise(config.eval.robust_start_noise)
             .build();
+        let task_env =
+            (config.env.start_noise() > 0.0).then(|| config.env.with_start_noise(0.0).build());
         let spec = env.spec().clone();
         let action_kind = ActionKind::of(&spec.action_space);
         let l = &config.learner;
@@ -173,6 +177,7 @@ impl RolloutWorker {
             obs: vec![0.0; spec.obs_dim],
             env,
             robust_env,
+            task_env,
             spec,
             settings,
             policy,
@@ -449,9 +454,7 @@ impl RolloutWorker {
     ) -> Trajectory {
         // The evaluation's env and random stream take the training ones' places for the
         // episode (pointer swaps), so that stepping and recording have one code path.
-        if start == EvalStart::Drawn {
-            std::mem::swap(&mut self.env, &mut self.robust_env);
-        }
+        self.swap_eval_env(start);
         std::mem::swap(&mut self.rng, &mut self.eval_rng);
         let horizon = self.settings.rollout.horizon;
         let goal = self.env.final_goal().to_vec();
@@ -465,10 +468,19 @@ impl RolloutWorker {
             self.step(&mut trajectory);
         }
         std::mem::swap(&mut self.rng, &mut self.eval_rng);
-        if start == EvalStart::Drawn {
-            std::mem::swap(&mut self.env, &mut self.robust_env);
-        }
+        self.swap_eval_env(start);
         trajectory
+    }
+
+    /// Puts the env of an evaluation from `start` in the training env's place, or back.
+    fn swap_eval_env(&mut self, start: EvalStart) {
+        let other = match start {
+            EvalStart::Drawn => Some(&mut self.robust_env),
+            EvalStart::Task => self.task_env.as_mut(),
+        };
+        if let Some(other) = other {
+            std::mem::swap(&mut self.env, other);
+        }
     }
 
     /// Acts with the weights of a learner's checkpoint (`checkpoints/policy.safetensors`).

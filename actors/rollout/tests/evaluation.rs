@@ -82,3 +82,24 @@ fn drawn_starts_spread_as_the_robust_noise_says_and_task_starts_do_not_move() {
     let distinct = drawn.windows(2).filter(|p| p[0] != p[1]).count();
     assert!(distinct >= 15, "starts barely vary: {drawn:?}");
 }
+
+#[test]
+fn training_starts_drawn_with_env_start_noise_leave_the_papers_evaluation_at_the_task_start() {
+    let (config, mut w) = worker(&["env.start_noise=0.1", "eval.robust_start_noise=0.02"]);
+    let task_start = [0.4f32, -0.4];
+    let off = |s: &[f32]| {
+        (s[0] - task_start[0])
+            .abs()
+            .max((s[1] - task_start[1]).abs())
+    };
+    let training: Vec<f32> = (0..20).map(|_| off(w.explore_episode().state(0))).collect();
+    assert!(training.iter().all(|&d| d <= 0.1 + 1e-6), "{training:?}");
+    assert!(training.iter().any(|&d| d > 0.02), "{training:?}");
+    for _ in 0..5 {
+        assert_eq!(off(w.eval_episode(EvalStart::Task, 1.0).state(0)), 0.0);
+        let drawn = off(w.eval_episode(EvalStart::Drawn, 1.0).state(0));
+        assert!(drawn <= config.eval.robust_start_noise + 1e-6, "{drawn}");
+    }
+    // Training goes on from its own starts after the evaluations.
+    assert!((0..20).any(|_| off(w.explore_episode().state(0)) > 0.02));
+}

@@ -182,6 +182,18 @@ impl EnvConfig {
         }
     }
 
+    /// Half-width of the box its training episodes' starts are drawn from (0: the task's start).
+    pub fn start_noise(&self) -> f32 {
+        match self {
+            EnvConfig::FourRooms(p) => p.start_noise,
+            EnvConfig::Maze(p) => p.start_noise,
+            EnvConfig::Pusher(p) => p.start_noise,
+            EnvConfig::Kitchen(p) => p.start_noise,
+            EnvConfig::BlockStacking(p) => p.start_noise,
+            EnvConfig::Bandu(p) => p.start_noise,
+        }
+    }
+
     /// The same env with its start noise set to `noise` (the robust evaluation's starts).
     pub fn with_start_noise(&self, noise: f32) -> EnvConfig {
         let mut c = self.clone();
