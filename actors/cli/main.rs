@@ -63,7 +63,7 @@ enum Command {
         /// repository root).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// How many cells run at once.
+        /// How many cells run at once (a multi-process cell, `lockstep = false`, runs alone).
         #[arg(long, default_value_t = 1)]
         jobs: usize,
         /// List the cells, their commands and their estimated cost; run nothing.

@@ -45,7 +45,9 @@
 //! (`--collect` and `--print-commands` too), naming the cell and the keys that differ;
 //! `--dry-run` marks it. Ctrl-C or a kill of the runner stops its children too (they get
 //! SIGTERM, stop cleanly, and get no marker); a `huge run` that exits 0 but says it was
-//! interrupted before its budget gets no marker either. `--jobs N` runs N cells at once;
+//! interrupted before its budget gets no marker either. `--jobs N` runs N cells at once, except
+//! that a multi-process cell (`lockstep = false`) runs alone: its actors use every core and its
+//! results depend on their timing;
 //! `<out>/.lock` (held by the runner and its children) refuses a second runner on the same
 //! grid, also while the cells of a killed one are still stopping.
 //!

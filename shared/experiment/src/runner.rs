@@ -1,4 +1,5 @@
-//! Runs a grid's unfinished cells, `jobs` at a time, as `huge run` child processes.
+//! Runs a grid's unfinished cells, `jobs` at a time (a multi-process cell alone), as `huge run`
+//! child processes.
 //!
 //! - A finished cell (`summary.json` and `cell.done`) is never run again; a cell directory
 //!   without the marker is what a killed or failed run left, and is deleted and run afresh.
@@ -160,7 +161,8 @@ struct Finished {
     elapsed: Duration,
 }
 
-/// Runs every unfinished cell of `grid`, `jobs` at a time, with `huge` as the `huge` binary.
+/// Runs every unfinished cell of `grid`, `jobs` at a time (a `lockstep = false` cell alone),
+/// with `huge` as the `huge` binary.
 /// Progress goes to stderr. Returns what happened; failed cells are in the report (the caller
 /// decides whether that is an error), and are run again next time.
 pub fn run_grid(grid: &Grid, huge: &Path, jobs: usize) -> Result<RunReport> {
@@ -246,7 +248,20 @@ pub fn run_grid(grid: &Grid, huge: &Path, jobs: usize) -> Result<RunReport> {
     };
     loop {
         while running < jobs {
-            let Some(i) = queue.pop_front() else { break };
+            // A multi-process cell spreads its actors over every core and its results depend
+            // on their timing, so it runs alone; lockstep cells queued behind it go first.
+            if started_at.keys().any(|&r| !grid.cells[r].lockstep) {
+                break;
+            }
+            let next = if running == 0 {
+                0
+            } else {
+                match queue.iter().position(|&q| grid.cells[q].lockstep) {
+                    Some(p) => p,
+                    None => break,
+                }
+            };
+            let Some(i) = queue.remove(next) else { break };
             let cell = &grid.cells[i];
             let log = log_path(grid, cell);
             match spawn(huge, cell, &cwd, &log, &lock) {

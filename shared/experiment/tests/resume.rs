@@ -340,17 +340,7 @@ fn with_two_jobs_two_cells_run_at_once_and_never_more() {
         .run
         .unwrap();
     assert_eq!(report.finished_now, 6, "{report:?}");
-    let most = std::fs::read_to_string(repo.ctl.join("concurrency.log"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            l.trim_start_matches("concurrent ")
-                .trim()
-                .parse::<usize>()
-                .unwrap()
-        })
-        .max()
-        .unwrap();
+    let most = concurrency(&repo).iter().map(|&(n, _)| n).max().unwrap();
     assert_eq!(most, 2);
     // Every cell ran in lockstep (the default) with the benchmark's budget.
     assert!(
@@ -360,6 +350,72 @@ fn with_two_jobs_two_cells_run_at_once_and_never_more() {
         "{:?}",
         repo.invocations()
     );
+}
+
+/// What each cell saw running as it started: (cells, multi-process cells among them).
+fn concurrency(repo: &Repo) -> Vec<(usize, usize)> {
+    std::fs::read_to_string(repo.ctl.join("concurrency.log"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            (f[1].parse().unwrap(), f[3].parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn a_multi_process_cell_runs_alone_whatever_jobs_says_and_lockstep_cells_queued_behind_it_go_first()
+{
+    let repo = Repo::new();
+    // In file order: gcsl s1, s2 (lockstep), huge s1, s2 (multi-process), oracle s1, s2
+    // (lockstep).
+    let file = repo.experiment(
+        "mixed",
+        r#"
+name = "mixed"
+description = "pipeline and lockstep cells"
+seeds = [1, 2]
+
+[[benchmark]]
+config = "configs/four_rooms.toml"
+budget = 2000
+
+[[method]]
+name = "gcsl"
+set = ["run.algorithm=gcsl"]
+
+[[method]]
+name = "pipeline"
+lockstep = false
+set = ["run.algorithm=huge"]
+
+[[method]]
+name = "oracle"
+set = ["run.algorithm=oracle"]
+"#,
+    );
+    // gcsl s1 finishes only once gcsl s2 has started beside it: lockstep cells still pair up.
+    repo.control("wait-gcsl-1", "gcsl-2");
+    repo.control("delay", "0.3");
+    let report = run(&repo.options(&file, Mode::Run, 2))
+        .0
+        .unwrap()
+        .run
+        .unwrap();
+    assert_eq!(report.finished_now, 6, "{report:?}");
+    let seen = concurrency(&repo);
+    assert_eq!(seen.len(), 6, "{seen:?}");
+    assert!(
+        seen.iter().all(|&(n, pipelines)| pipelines == 0 || n == 1),
+        "a multi-process cell ran beside another: {seen:?}"
+    );
+    assert_eq!(seen.iter().map(|&(n, _)| n).max(), Some(2), "{seen:?}");
+    // When one gcsl cell finished beside the other, the next lockstep cell took its place
+    // rather than the multi-process one waiting in front of it.
+    let ids = repo.invoked_ids();
+    let at = |id: &str| ids.iter().position(|i| i == id).unwrap();
+    assert!(at("oracle-1") < at("huge-1"), "{ids:?}");
 }
 
 #[test]

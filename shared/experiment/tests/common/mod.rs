@@ -21,7 +21,8 @@ use huge_experiment::{run_experiment, ExperimentOptions, Mode, Outcome};
 /// `fail-<id>` (half the metrics, then exit 3), `wait-<id>` (holding another id: wait up to
 /// 20 s until that cell has started, else exit 5), `interrupt-<id>` (write everything, then
 /// say what `huge run` says when Ctrl-C stopped it, and exit 0 as it does) and `delay`
-/// (seconds to sleep before finishing, any cell). `running/` and `concurrency.log` record how many ran at once.
+/// (seconds to sleep before finishing, any cell). `running/` and `concurrency.log` record how many
+/// ran at once (`concurrent N pipelines P`: N cells running as one started, P of them multi-process).
 const STAND_IN: &str = r#"#!/bin/sh
 ctl=$(cd "$(dirname "$0")" && pwd)
 [ "$1" = run ] || { echo "stand-in: expected 'run', got '$1'" >&2; exit 64; }
@@ -50,8 +51,8 @@ if [ -d "$dir" ] && [ -n "$(ls -A "$dir")" ]; then
   exit 1
 fi
 mkdir -p "$dir" "$ctl/running"
-touch "$ctl/running/$id"
-echo "concurrent $(ls "$ctl/running" | wc -l)" >> "$ctl/concurrency.log"
+echo "$lockstep" > "$ctl/running/$id"
+echo "concurrent $(ls "$ctl/running" | wc -l) pipelines $(grep -l no "$ctl"/running/* | wc -l)" >> "$ctl/concurrency.log"
 if [ "$alg" = huge ]; then
   mid=0.5; final_s=1; final_d=0.0$seed; best_d=$final_d; labels=80
   to='{ "threshold": 0.9, "timesteps": 2000, "episodes": 40, "labels": 80, "wall_s": 10.0 }'
