@@ -327,22 +327,28 @@ const HELD_ROWS: &str = concat!(
     "/tests/fixtures/lockstep-four-rooms-s0.csv"
 );
 
+/// Where `held_rows_run` writes its run, set by the test that starts it.
+const HELD_RUN_DIR: &str = "HUGE_HELD_RUN_DIR";
+
 #[test]
 fn a_short_seeded_lockstep_run_gives_the_held_metrics_rows() {
-    let overrides = [
-        "learner.hidden=[32, 32]",
-        "selector.hidden=[32, 32]",
-        "selector.steps_per_round=20",
-        "learner.updates_per_episode=10",
-        "run.timesteps=12000",
-        "run.stop_on_success=false",
-        "eval.every_episodes=25",
-        "eval.episodes=2",
-    ];
+    // libtorch picks its vector kernels by CPU, and AVX-512 ones round differently from AVX2
+    // ones: the run is made in a child process with libtorch's AVX2 kernels, so the held rows
+    // are the same on every x86-64 machine with AVX2 (the rows were made so).
     let dir = tempfile::tempdir().unwrap();
-    let run_dir = RunDir::create(&dir.path().join("held")).unwrap();
-    run_to_end(&config(&overrides), 0, &run_dir);
-    let csv = std::fs::read_to_string(run_dir.path.join("metrics.csv")).unwrap();
+    let child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "held_rows_run", "--ignored", "--quiet"])
+        .env("ATEN_CPU_CAPABILITY", "avx2")
+        .env(HELD_RUN_DIR, dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        child.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&child.stdout),
+        String::from_utf8_lossy(&child.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.path().join("held").join("metrics.csv")).unwrap();
     let without_wall: String = csv
         .lines()
         .map(|l| {
@@ -359,6 +365,26 @@ fn a_short_seeded_lockstep_run_gives_the_held_metrics_rows() {
         std::fs::read_to_string(HELD_ROWS).expect("the held rows (HUGE_BLESS=1 writes them)");
     assert!(held.lines().count() > 10, "a few hundred episodes: {held}");
     assert_eq!(without_wall, held, "the algorithm's results changed");
+}
+
+#[test]
+#[ignore = "the run of the held-rows test, started by it in a process of its own"]
+fn held_rows_run() {
+    let Some(dir) = std::env::var_os(HELD_RUN_DIR) else {
+        return;
+    };
+    let overrides = [
+        "learner.hidden=[32, 32]",
+        "selector.hidden=[32, 32]",
+        "selector.steps_per_round=20",
+        "learner.updates_per_episode=10",
+        "run.timesteps=12000",
+        "run.stop_on_success=false",
+        "eval.every_episodes=25",
+        "eval.episodes=2",
+    ];
+    let run_dir = RunDir::create(&Path::new(&dir).join("held")).unwrap();
+    run_to_end(&config(&overrides), 0, &run_dir);
 }
 
 #[test]
